@@ -79,7 +79,7 @@ def report(variant: str) -> list[str]:
     rows.append(row("a_confidence", out["confidence"], golden["a_confidence"]))
     rows.append(row("a_prediction_normal", out["normal_list"][-1], golden["a_prediction_normal"]))
     if "b_depth_metric" in golden.files:
-        prior = DepthPrior(model, metadata)
+        prior = DepthPrior(model, metadata, precision="fp32")
         rgb = read_rgb(KITTI_RGB)
         camera = Pinhole.coerce(KITTI_K, rgb.shape[1], rgb.shape[0])
         outputs, (layout,) = prior.predict_canonical([rgb], [camera])

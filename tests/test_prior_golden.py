@@ -52,7 +52,7 @@ def prior_small(tmp_path_factory) -> DepthPrior:
     """The golden ViT-S weights written as an official checkpoint and loaded through the public API."""
     path = tmp_path_factory.mktemp("golden") / "metric_depth_vit_small_800k.pth"
     torch.save({"model_state_dict": golden_state("small")}, path)
-    return DepthPrior.from_checkpoint(path, model="vit_small")
+    return DepthPrior.from_checkpoint(path, model="vit_small", precision="fp32")
 
 
 def check_case_c(model, golden) -> None:

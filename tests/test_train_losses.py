@@ -197,3 +197,20 @@ def test_all_losses_have_finite_gradients():
     total.backward()
     for t in (pred, normal, kappa):
         assert torch.isfinite(t.grad).all() and t.grad.abs().sum() > 0
+
+
+def test_rpnl_from_box_samples_estimates_the_full_box_loss():
+    gt, mask, g = scene()
+    pred = gt * torch.exp(0.2 * torch.randn(gt.shape, generator=g))
+    boxes = losses.random_boxes(2, 24, 32, 8, min_frac=0.4, generator=g)
+    full = losses.rpnl_loss(pred, gt, mask, boxes=boxes).item()
+    reference = losses.rpnl_reference(gt, mask, boxes, samples=4000, generator=g)
+    index = reference[0]
+    top, left, bh, bw = boxes.unbind(-1)
+    rows, cols = index // 32, index % 32
+    assert ((rows >= top[..., None]) & (rows < (top + bh)[..., None])).all()
+    assert ((cols >= left[..., None]) & (cols < (left + bw)[..., None])).all()
+    sampled = losses.rpnl_loss(pred, gt, mask, reference=reference).item()
+    assert sampled == pytest.approx(full, rel=0.05)
+    affine = losses.rpnl_loss(3.0 * gt + 1.0, gt, mask, reference=reference).item()
+    assert affine < 1e-5

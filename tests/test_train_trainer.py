@@ -24,7 +24,8 @@ def settings(tmp_path, **overrides):
     if not shards.is_dir():
         shards.mkdir()
         write_fake_shards(shards, frames=2, clips=3)
-    base = dict(shards=str(shards), out=str(tmp_path / "run"), steps=2, batch_size=1, crop=(56, 84), lr=1e-3,
+    base = dict(shards=str(shards), out=str(tmp_path / "run"), steps=2, batch_size=1, crop=(56, 84),
+                input_size=(56, 84), lr=1e-3,
                 warmup=1, val_clips=1, val_every=2, log_every=1, save_every=2, losses=FAST_LOSSES)
     return TrainSettings(**{**base, **overrides})
 
@@ -37,9 +38,10 @@ def test_learning_rate_warms_up_then_decays():
     assert learning_rate_factor(110, s) == pytest.approx(0.0)
 
 
-def test_training_steps_reduce_the_loss_on_a_fixed_batch(tmp_path):
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_training_steps_reduce_the_loss_on_a_fixed_batch(tmp_path, precision):
     torch.manual_seed(0)
-    trainer = Trainer(settings(tmp_path, steps=100, warmup=1))
+    trainer = Trainer(settings(tmp_path, steps=100, warmup=1, precision=precision))
     batch = next(iter(trainer._loader()))
     losses = [trainer.train_step(batch)["loss"] for _ in range(4)]
     assert all(map(torch.isfinite, map(torch.tensor, losses)))

@@ -63,28 +63,31 @@ def depth_to_normal(depth: torch.Tensor, intrinsics, window: int = 3) -> tuple[t
     b, _, h, w = depth.shape
     pad = window // 2
     patches = F.unfold(points, window, padding=pad).view(b, 3, window * window, h, w)
-    full = F.unfold(ok.to(depth.dtype), window, padding=pad).view(b, window * window, h, w)
     mean = patches.mean(dim=2)
-    centred = patches - mean[:, :, None]
-    c = torch.einsum("bikhw,bjkhw->bijhw", centred, centred)  # B×3×3×H×W scatter matrix
-    raw = _adjugate_times(c, -mean)
-    length = torch.linalg.vector_norm(raw, dim=1, keepdim=True)
-    scale = c.diagonal(dim1=1, dim2=2).sum(-1)[:, None] ** 2 * torch.linalg.vector_norm(mean, dim=1, keepdim=True)
-    valid = (full.amin(dim=1, keepdim=True) > 0.5) & (length > 1e-10 * scale) & ok
+    x, y, z = (patches - mean[:, :, None]).unbind(dim=1)
+    # the six distinct entries of the symmetric scatter matrix, written out (an einsum is ~3× slower on CPU)
+    cxx, cxy, cxz = (x * x).sum(1), (x * y).sum(1), (x * z).sum(1)
+    cyy, cyz, czz = (y * y).sum(1), (y * z).sum(1), (z * z).sum(1)
+    raw = _adjugate_times((cxx, cxy, cxz, cyy, cyz, czz), -mean)
+    length = raw.square().sum(dim=1, keepdim=True).clamp_min(torch.finfo(raw.dtype).tiny).sqrt()  # finite gradient at 0
+    scale = (cxx + cyy + czz)[:, None] ** 2 * mean.square().sum(dim=1, keepdim=True).clamp_min(torch.finfo(raw.dtype).tiny).sqrt()
+    whole_window = F.max_pool2d((~ok).to(depth.dtype), window, stride=1, padding=pad) < 0.5
+    inside = torch.zeros_like(ok)
+    inside[..., pad : h - pad, pad : w - pad] = True  # the window lies in the image
+    valid = whole_window & inside & (length > 1e-10 * scale) & ok
     normal = raw / torch.where(valid, length, torch.ones_like(length))
     return normal * valid, valid
 
 
-def _adjugate_times(c: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """adj(C) · v for symmetric B×3×3×H×W matrices C and B×3×H×W vectors v."""
-    a, b, cc = c[:, 0, 0], c[:, 0, 1], c[:, 0, 2]
-    d, e, f = c[:, 1, 1], c[:, 1, 2], c[:, 2, 2]
-    adj = torch.stack([
-        torch.stack([d * f - e * e, cc * e - b * f, b * e - cc * d], dim=1),
-        torch.stack([cc * e - b * f, a * f - cc * cc, b * cc - a * e], dim=1),
-        torch.stack([b * e - cc * d, b * cc - a * e, a * d - b * b], dim=1),
-    ], dim=1)
-    return torch.einsum("bijhw,bjhw->bihw", adj, v)
+def _adjugate_times(c: tuple[torch.Tensor, ...], v: torch.Tensor) -> torch.Tensor:
+    """adj(C) · v for symmetric matrices C given by (c00, c01, c02, c11, c12, c22), each B×H×W, and
+    vectors v B×3×H×W."""
+    a, b, cc, d, e, f = c
+    v0, v1, v2 = v.unbind(dim=1)
+    a00, a01, a02 = d * f - e * e, cc * e - b * f, b * e - cc * d
+    a11, a12, a22 = a * f - cc * cc, b * cc - a * e, a * d - b * b
+    return torch.stack([a00 * v0 + a01 * v1 + a02 * v2, a01 * v0 + a11 * v1 + a12 * v2,
+                        a02 * v0 + a12 * v1 + a22 * v2], dim=1)
 
 
 def _check_depth(depth: torch.Tensor) -> None:

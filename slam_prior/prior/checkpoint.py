@@ -17,6 +17,7 @@ import torch
 from slam_prior.errors import SlamPriorError
 from slam_prior.io.atomic import atomic_write
 from slam_prior.prior import official_keys
+from slam_prior.prior.canonical import CSTM_MODES
 from slam_prior.prior.config import CONFIGS, ModelConfig
 from slam_prior.prior.model import DepthNormalNet
 
@@ -24,7 +25,6 @@ log = logging.getLogger(__name__)
 
 FORMAT = "slam_prior.depth_normal"
 VERSION = 1
-CSTM_MODES = ("label", "image")
 OFFICIAL_METADATA = {
     "training_data": "official Metric3D v2 release (mixed public datasets)",
     "cstm_mode": "label",

@@ -18,7 +18,7 @@ from slam_prior.errors import SlamPriorError
 from slam_prior.prior import recipe
 from slam_prior.prior.canonical import canonical_to_metric_scale, image_scale
 from slam_prior.prior.checkpoint import load_checkpoint
-from slam_prior.prior.device import inference_precision, resolve_device
+from slam_prior.prior.device import autocast, resolve_device, uses_bf16
 from slam_prior.prior.model import DepthNormalNet
 from slam_prior.types import DepthPrediction, check_rgb
 
@@ -30,13 +30,15 @@ PRETRAINED: dict[str, str] = {}  # shipped name → file in slam_prior/assets/mo
 
 
 class DepthPrior:
-    """A loaded depth-normal network on one device (fp32 on CPU/MPS, bf16 autocast on CUDA) with its recipe.
+    """A loaded depth-normal network on one device with its recipe.
 
-    metadata needs 'cstm_mode' ('label' or 'image') and 'canonical_focal' (pixels), as in checkpoints.
+    metadata needs 'cstm_mode' ('label', 'image' or 'none') and 'canonical_focal' (pixels), as in
+    checkpoints. precision: 'auto' (bf16 autocast on CUDA and on CPUs with native bf16, else fp32),
+    'bf16' or 'fp32'.
     """
 
     def __init__(self, model: DepthNormalNet, metadata: dict, device: str | torch.device = "cpu",
-                 batch_size: int = 4) -> None:
+                 batch_size: int = 4, precision: str = "auto") -> None:
         missing = [k for k in ("cstm_mode", "canonical_focal") if k not in metadata]
         if missing:
             raise SlamPriorError(f"DepthPrior: metadata lacks {missing}; pass the checkpoint's metadata")
@@ -44,6 +46,8 @@ class DepthPrior:
         self.model = model.to(self.device).eval()
         self.metadata = dict(metadata)
         self.batch_size = batch_size  # images per forward pass
+        uses_bf16(self.device, precision)  # rejects an unknown precision here rather than at the first image
+        self.precision = precision
         log.info("depth prior %s on %s (CSTM %s)", model.config.name, self.device, self.metadata["cstm_mode"])
 
     @property
@@ -52,14 +56,14 @@ class DepthPrior:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str | torch.device = "cpu",
-                        model: str | None = None) -> DepthPrior:
+                        model: str | None = None, precision: str = "auto") -> DepthPrior:
         """Load an official Metric3D v2 .pth or a checkpoint of ours; `model` names the size it must be."""
         device = resolve_device(device)
         network, metadata = load_checkpoint(path, expected=model)
-        return cls(network, metadata, device)
+        return cls(network, metadata, device, precision=precision)
 
     @classmethod
-    def from_pretrained(cls, name: str, device: str | torch.device = "cpu") -> DepthPrior:
+    def from_pretrained(cls, name: str, device: str | torch.device = "cpu", precision: str = "auto") -> DepthPrior:
         """A model shipped with the package, by name."""
         if name not in PRETRAINED:
             available = ", ".join(sorted(PRETRAINED)) or "none yet"
@@ -67,17 +71,17 @@ class DepthPrior:
                 f"no shipped depth prior named {name!r} (available: {available}); "
                 "use DepthPrior.from_checkpoint(path) for a file on disk"
             )
-        return cls.from_checkpoint(ASSETS / PRETRAINED[name], device=device)
+        return cls.from_checkpoint(ASSETS / PRETRAINED[name], device=device, precision=precision)
 
     @classmethod
-    def load(cls, spec: str | Path, device: str | torch.device = "cpu") -> DepthPrior:
+    def load(cls, spec: str | Path, device: str | torch.device = "cpu", precision: str = "auto") -> DepthPrior:
         """A checkpoint file (official Metric3D v2 .pth or ours) or the name of a shipped model."""
         path = Path(spec)
         if path.suffix in (".pth", ".pt", ".ckpt") or path.exists():
             if not path.is_file():
                 raise SlamPriorError(f"{path}: checkpoint file not found")
-            return cls.from_checkpoint(path, device=device)
-        return cls.from_pretrained(str(spec), device=device)
+            return cls.from_checkpoint(path, device=device, precision=precision)
+        return cls.from_pretrained(str(spec), device=device, precision=precision)
 
     # ------------------------------------------------------------------ inference
     def infer(self, rgb, intrinsics) -> DepthPrediction | list[DepthPrediction]:
@@ -112,7 +116,7 @@ class DepthPrior:
             tensors.append(x)
             layouts.append(layout)
         batch = torch.stack(tensors).to(self.device)
-        with torch.inference_mode(), inference_precision(self.device):
+        with torch.inference_mode(), autocast(self.device, self.precision):
             out = self.model(batch, all_iterations=False)
         keys = ("depth", "confidence", "normal", "kappa")
         return {k: out[k].float().cpu() for k in keys}, layouts
@@ -123,7 +127,8 @@ class DepthPrior:
                 for i, (layout, cam) in enumerate(zip(layouts, cameras, strict=True))]
 
     def _restore_one(self, outputs: dict, i: int, layout: recipe.Layout, cam: Pinhole) -> DepthPrediction:
-        metric = canonical_to_metric_scale(cam.fx * layout.scale, float(self.metadata["canonical_focal"]))
+        metric = canonical_to_metric_scale(cam.fx * layout.scale, float(self.metadata["canonical_focal"]),
+                                           self.metadata["cstm_mode"])
         maps = torch.cat([outputs[k][i : i + 1] for k in ("depth", "confidence", "normal", "kappa")], dim=1)
         maps = recipe.restore(maps, layout)[0].numpy()  # 6×H×W: depth, confidence, normal xyz, kappa
         return DepthPrediction(

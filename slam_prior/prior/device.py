@@ -1,8 +1,11 @@
-"""Device selection and precision: fp32 on CPU and MPS, bf16 autocast on CUDA."""
+"""Device selection and precision: bf16 autocast on CUDA and on CPUs with native bf16 (AMX or
+AVX-512 BF16), fp32 elsewhere (MPS, older CPUs) or when asked."""
 
 from __future__ import annotations
 
 import contextlib
+import functools
+from pathlib import Path
 
 import torch
 
@@ -24,8 +27,30 @@ def resolve_device(device: str | torch.device) -> torch.device:
     return device
 
 
-def inference_precision(device: torch.device):
-    """Context manager for inference on `device`: bf16 autocast on CUDA, plain fp32 elsewhere."""
-    if device.type == "cuda":
-        return torch.autocast(device_type="cuda", dtype=torch.bfloat16)
+PRECISIONS = ("auto", "bf16", "fp32")
+
+
+@functools.cache
+def cpu_has_native_bf16() -> bool:
+    """True when this CPU computes bf16 matmuls natively (Linux flags amx_bf16 or avx512_bf16)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def uses_bf16(device: torch.device, precision: str = "auto") -> bool:
+    """Whether `precision` ('auto', 'bf16', 'fp32') means bf16 autocast on `device`."""
+    if precision not in PRECISIONS:
+        raise SlamPriorError(f"precision {precision!r} is not one of {PRECISIONS}")
+    if precision == "auto":
+        return device.type == "cuda" or (device.type == "cpu" and cpu_has_native_bf16())
+    return precision == "bf16"
+
+
+def autocast(device: torch.device, precision: str = "auto"):
+    """Context manager: bf16 autocast on `device` when `uses_bf16`, else plain fp32."""
+    if uses_bf16(device, precision):
+        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
     return contextlib.nullcontext()

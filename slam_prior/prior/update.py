@@ -77,13 +77,15 @@ def convex_upsample(state: torch.Tensor, mask: torch.Tensor, factor: int = 4) ->
     """Upsample B×C×h×w by `factor` as a softmax-weighted mix of each pixel's zero-padded 3×3 neighbours.
 
     Output pixel (f·i + a, f·j + b) uses mask channel k·f² + a·f + b, k row-major over the 3×3.
+    At least float32 (also under bf16 autocast): the depth state needs more than bf16's 8 mantissa bits.
     """
     b, c, h, w = state.shape
-    weights = torch.softmax(mask.view(b, 9, factor * factor, h, w), dim=1)
-    patches = F.unfold(state, kernel_size=3, padding=1).view(b, c, 9, 1, h, w)
-    # accumulate neighbour by neighbour: avoids a 9× larger broadcast temporary (2-3× faster on CPU)
-    up = weights[:, None, 0] * patches[:, :, 0]
-    for k in range(1, 9):
-        up.addcmul_(weights[:, None, k], patches[:, :, k])
-    up = up.view(b, c, factor, factor, h, w)
-    return up.permute(0, 1, 4, 2, 5, 3).reshape(b, c, factor * h, factor * w)
+    dtype = torch.promote_types(state.dtype, torch.float32)
+    with torch.autocast(state.device.type, enabled=False):
+        weights = torch.softmax(mask.to(dtype).view(b, 9, factor * factor, h * w), dim=1)
+        patches = F.unfold(state.to(dtype), kernel_size=3, padding=1).view(b, c, 9, h * w)
+        # one (C×9)·(9×f²) product per pixel: forward and backward are batched matmuls, ~2× faster on CPU
+        # than broadcast multiply-adds, whose backward reduces over broadcast axes
+        up = torch.matmul(patches.permute(0, 3, 1, 2), weights.permute(0, 3, 1, 2))  # B×hw×C×f²
+    up = up.view(b, h, w, c, factor, factor)
+    return up.permute(0, 3, 1, 4, 2, 5).reshape(b, c, factor * h, factor * w)

@@ -32,9 +32,9 @@ from tqdm import tqdm
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.io.atomic import atomic_write, atomic_write_text
+from slam_prior.io.shard_format import FORMAT, INDEX_FILE
 from slam_prior.synthetic.sequence import make_sequence
 
-FORMAT = "slam_prior.synthetic.shards/1"
 IMAGE_SIZES = ((640, 192), (512, 160), (640, 480), (512, 384), (320, 240), (640, 360), (512, 288))
 FOCAL_RANGE = (250.0, 2000.0)  # pixels
 MAX_START = {"driving": 400, "indoor": 300}  # frames: clips start at varied places of their scene
@@ -64,7 +64,7 @@ def write_training_shards(out_dir: str | Path, n_clips: int, frames_per_clip: in
                              f"{frames_per_clip}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    index_path = out_dir / "index.json"
+    index_path = out_dir / INDEX_FILE
     index = {"format": FORMAT, "seed": int(seed), "frames_per_clip": int(frames_per_clip), "clips": []}
     if index_path.is_file():
         previous = json.loads(index_path.read_text())

@@ -12,49 +12,56 @@ import logging
 import sys
 
 from slam_prior.errors import SlamPriorError
-from slam_prior.prior.checkpoint import CSTM_MODES
+from slam_prior.prior.canonical import CSTM_MODES
 from slam_prior.prior.config import CONFIGS
+from slam_prior.prior.device import PRECISIONS
 
 HELP = "train the depth-normal network on synthetic shards (resumes when --out holds a run)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", default="tiny", choices=sorted(CONFIGS), help="network size (default tiny)")
+    # defaults are TrainSettings' own (None here means "not given"), so they live in one place
+    parser.add_argument("--config", choices=sorted(CONFIGS), help="network size (default tiny)")
     parser.add_argument("--shards", required=True, help="folder of training shards (slam-prior synth --clips N)")
     parser.add_argument("--out", required=True, help="run folder: model.pth, train_state.pth, history.json")
-    parser.add_argument("--steps", type=int, default=1000, help="total optimisation steps (default 1000)")
-    parser.add_argument("--batch-size", type=int, default=4, help="images per step and process (default 4)")
-    parser.add_argument("--crop", type=int, nargs=2, metavar=("H", "W"), default=None,
+    parser.add_argument("--steps", type=int, help="total optimisation steps (default 1000)")
+    parser.add_argument("--batch-size", type=int, help="images per step and process (default 4)")
+    parser.add_argument("--crop", type=int, nargs=2, metavar=("H", "W"),
                         help="network input in pixels, multiples of 28 (default: the config's input size)")
-    parser.add_argument("--cstm", choices=CSTM_MODES, default="label", help="canonical camera transform mode")
-    parser.add_argument("--canonical-focal", type=float, default=None, help="pixels (default: the config's, 1000)")
-    parser.add_argument("--lr", type=float, default=2e-4, help="peak AdamW learning rate (default 2e-4)")
-    parser.add_argument("--warmup", type=int, default=50, help="linear warm-up steps (default 50)")
-    parser.add_argument("--val-clips", type=int, default=2, help="clips held out for validation (default 2)")
-    parser.add_argument("--val-every", type=int, default=100, help="validate every N steps (default 100)")
-    parser.add_argument("--log-every", type=int, default=10, help="log the mean losses every N steps (default 10)")
-    parser.add_argument("--save-every", type=int, default=100, help="checkpoint every N steps (default 100)")
-    parser.add_argument("--workers", type=int, default=0, help="data loader worker processes (default 0)")
-    parser.add_argument("--time-limit", type=float, default=None, help="stop (and save) after this many seconds")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="auto", help="auto (cuda:<local rank> if present, else cpu), cpu, cuda")
+    parser.add_argument("--cstm", dest="cstm_mode", choices=CSTM_MODES,
+                        help="canonical camera transform mode (default label; none only for the ablation)")
+    parser.add_argument("--canonical-focal", type=float, help="pixels (default: the config's, 1000)")
+    parser.add_argument("--lr", type=float, help="peak AdamW learning rate (default 2e-4)")
+    parser.add_argument("--warmup", type=int, help="linear warm-up steps (default 50)")
+    parser.add_argument("--val-clips", type=int, help="clips held out for validation (default 2)")
+    parser.add_argument("--val-every", type=int, help="validate every N steps (default 100)")
+    parser.add_argument("--log-every", type=int, help="log the mean losses every N steps (default 10)")
+    parser.add_argument("--save-every", type=int, help="checkpoint every N steps (default 100)")
+    parser.add_argument("--workers", type=int, help="data loader worker processes (default 0)")
+    parser.add_argument("--precision", choices=PRECISIONS,
+                        help="auto (bf16 autocast on CUDA and CPUs with native bf16; default), bf16 or fp32")
+    parser.add_argument("--unlabelled-driving", type=float,
+                        help="fraction of driving clips trained without their normal labels (default 0.5)")
+    parser.add_argument("--time-limit", type=float, help="stop (and save) after this many seconds")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--device", help="auto (cuda:<local rank> if present, else cpu; default), cpu, cuda")
+
+
+SETTINGS = ("config", "steps", "batch_size", "cstm_mode", "canonical_focal", "lr", "warmup", "val_clips",
+            "val_every", "log_every", "save_every", "workers", "precision", "unlabelled_driving", "time_limit",
+            "seed", "device")
 
 
 def settings_from_args(args: argparse.Namespace):
     from slam_prior.train.trainer import TrainSettings
 
     for name in ("steps", "batch_size", "log_every", "val_every", "save_every"):
-        if getattr(args, name) < 1:
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise SlamPriorError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
     if args.crop is not None and (args.crop[0] % 28 or args.crop[1] % 28 or min(args.crop) < 28):
         raise SlamPriorError(f"--crop {args.crop[0]} {args.crop[1]}: both sides must be positive multiples of 28")
-    return TrainSettings(
-        shards=args.shards, out=args.out, config=args.config, steps=args.steps, batch_size=args.batch_size,
-        crop=tuple(args.crop) if args.crop else None, cstm_mode=args.cstm, canonical_focal=args.canonical_focal,
-        lr=args.lr, warmup=args.warmup, val_clips=args.val_clips, val_every=args.val_every,
-        log_every=args.log_every, save_every=args.save_every, workers=args.workers, seed=args.seed,
-        device=args.device, time_limit=args.time_limit,
-    )
+    given = {name: getattr(args, name) for name in SETTINGS if getattr(args, name) is not None}
+    return TrainSettings(shards=args.shards, out=args.out, crop=tuple(args.crop) if args.crop else None, **given)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,10 +4,13 @@ Each sample is one frame of one clip, turned into a network input of `crop` = (H
 
 1. resize the image by s, with the intrinsics following exactly (`Pinhole.scale`):
    - CSTM_image (`mode="image"`): s = f_c / f, so that the resized focal is the canonical one;
-   - CSTM_label (`mode="label"`): s = the keep-ratio factor fitting the image into `crop`, as at inference;
+   - CSTM_label (`mode="label"`) and no CSTM (`mode="none"`): s = the keep-ratio factor fitting the image
+     into the model's inference input (`input_size`, default `crop`), so that training sees objects at
+     the size inference will show them;
    with augmentation s is further multiplied by a factor drawn log-uniformly from `scale_jitter`;
 2. canonical label = metric z-depth × f_c / f', f' the focal after resizing (so CSTM_image leaves the
-   depth metric up to the jitter); depth and normals are resized by nearest neighbour;
+   depth metric up to the jitter; `none` keeps it metric); depth and normals are resized by nearest
+   neighbour;
 3. a random (augmenting) or centred window of `crop`; where the image is smaller, padding with the
    mean colour and invalid labels;
 4. with augmentation: horizontal flip (normal x and cx follow) and photometric jitter (brightness,
@@ -31,12 +34,9 @@ from torch.utils.data import Dataset
 
 from slam_prior.camera import Pinhole
 from slam_prior.errors import SlamPriorError
-from slam_prior.prior.canonical import label_to_canonical
-from slam_prior.prior.checkpoint import CSTM_MODES
+from slam_prior.io.shard_format import FORMAT, INDEX_FILE
+from slam_prior.prior.canonical import CSTM_MODES, label_to_canonical
 from slam_prior.prior.recipe import MEAN_RGB, STD_RGB, fit_scale
-from slam_prior.synthetic.shards import FORMAT
-
-SHARD_KEYS = ("rgb", "depth", "normal", "K")
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ class Augmentation:
 def read_index(shards: str | Path) -> list[dict]:
     """The clip entries of `shards/index.json`, each with its npz path under 'path'."""
     shards = Path(shards)
-    index_path = shards / "index.json"
+    index_path = shards / INDEX_FILE
     if not index_path.is_file():
         raise SlamPriorError(f"{shards}: no index.json; write shards with `slam-prior synth` or write_training_shards")
     index = json.loads(index_path.read_text())
@@ -114,11 +114,13 @@ def window_offset(size: int, crop: int, rng: np.random.Generator | None) -> int:
 
 def canonical_sample(rgb: np.ndarray, depth: np.ndarray, normal: np.ndarray, cam: Pinhole, crop: tuple[int, int],
                      mode: str, canonical_focal: float, aug: Augmentation,
-                     rng: np.random.Generator | None) -> dict[str, np.ndarray]:
+                     rng: np.random.Generator | None,
+                     input_size: tuple[int, int] | None = None) -> dict[str, np.ndarray]:
     """One frame (metres, camera-frame normals) → canonical network input and labels (numpy)."""
     if mode not in CSTM_MODES:
         raise SlamPriorError(f"unknown CSTM mode {mode!r}; use one of {CSTM_MODES}")
-    scale = canonical_focal / cam.fx if mode == "image" else fit_scale((cam.height, cam.width), crop)
+    fit = fit_scale((cam.height, cam.width), input_size or crop)
+    scale = canonical_focal / cam.fx if mode == "image" else fit
     if rng is not None:
         scale *= math.exp(rng.uniform(*np.log(aug.scale_jitter)))
     cam = cam.scale(scale)
@@ -138,7 +140,7 @@ def canonical_sample(rgb: np.ndarray, depth: np.ndarray, normal: np.ndarray, cam
     if rng is not None:
         rgb = photometric(rgb, rng, aug)
     image = (rgb.astype(np.float32) - np.array(MEAN_RGB, np.float32)) / np.array(STD_RGB, np.float32)
-    canonical = label_to_canonical(depth, cam.fx, canonical_focal).astype(np.float32)
+    canonical = label_to_canonical(depth, cam.fx, canonical_focal, mode).astype(np.float32)
     return {
         "image": np.ascontiguousarray(image.transpose(2, 0, 1)),
         "depth": np.ascontiguousarray(canonical[None]),
@@ -147,29 +149,67 @@ def canonical_sample(rgb: np.ndarray, depth: np.ndarray, normal: np.ndarray, cam
     }
 
 
+def has_normal_labels(clip: dict, unlabelled_driving: float) -> bool:
+    """Whether the trainer may use a clip's normal labels: all indoor clips, and driving clips except a
+    fraction `unlabelled_driving` chosen by their scene seed (the paper learns normals from depth-only
+    data through the depth–normal consistency)."""
+    return clip.get("scene") != "driving" or (int(clip.get("seed", 0)) % 1000) / 1000.0 >= unlabelled_driving
+
+
+class ClipStore:
+    """All frames of the given clips decoded once into memory, compactly: rgb uint8, depth float16 metres,
+    normals int8 (×127). Random access then costs no decompression (an npz clip takes ~50 ms to read)."""
+
+    def __init__(self, clips: list[dict]) -> None:
+        self.rgb, self.depth, self.normal, self.K = [], [], [], []
+        for clip in clips:
+            path = clip["path"]
+            try:
+                with np.load(path) as data:
+                    rgb, depth, normal, k = data["rgb"], data["depth"], data["normal"], data["K"]
+            except (OSError, KeyError, ValueError) as exc:
+                raise SlamPriorError(f"{path}: cannot read training clip ({exc}); rewrite the shards") from exc
+            self.rgb.append(rgb)
+            self.depth.append(np.where(depth < 65000.0, depth, 0.0).astype(np.float16))
+            self.normal.append(np.round(normal.astype(np.float32) * 127.0).astype(np.int8))
+            self.K.append(k)
+
+    def frame(self, c: int, f: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb uint8, depth float32 metres, unit normals float32, K 3×3) of frame f of clip c."""
+        normal = self.normal[c][f].astype(np.float32)
+        length = np.linalg.norm(normal, axis=-1, keepdims=True)
+        normal = np.where(length > 0, normal / np.maximum(length, 1e-6), 0.0).astype(np.float32)
+        return self.rgb[c][f], self.depth[c][f].astype(np.float32), normal, self.K[c]
+
+
 class ShardDataset(Dataset):
     """Frames of synthetic training clips as canonical-space samples (a torch Dataset of tensor dicts).
 
     Each item: 'image' 3×H×W normalised, 'depth' 1×H×W canonical metres, 'depth_mask' 1×H×W bool (labels
-    inside [min_depth, max_depth]), 'normal' 3×H×W, 'normal_mask' 1×H×W bool, 'intrinsics' 4 (fx, fy, cx,
-    cy of the crop). Augmented items are drawn from (seed, epoch, index): call `set_epoch` each epoch.
+    inside [min_depth, max_depth]), 'normal' 3×H×W, 'normal_mask' 1×H×W bool (False for the clips without
+    normal labels, see `has_normal_labels`), 'intrinsics' 4 (fx, fy, cx, cy of the crop). Augmented items
+    are drawn from (seed, epoch, index): call `set_epoch` each epoch. input_size: the model's inference
+    input (H, W), default `crop` (see `canonical_sample`).
     """
 
     def __init__(self, clips: list[dict], crop: tuple[int, int], mode: str = "label",
                  canonical_focal: float = 1000.0, augmentation: Augmentation | None = None, seed: int = 0,
-                 depth_range: tuple[float, float] = (0.1, 200.0)):
+                 depth_range: tuple[float, float] = (0.1, 200.0), input_size: tuple[int, int] | None = None,
+                 unlabelled_driving: float = 0.0):
         if not clips:
             raise SlamPriorError("training data: no clips given")
         self.items = [(c, f) for c, clip in enumerate(clips) for f in range(clip["frames"])]
         self.clips = clips
         self.crop = (int(crop[0]), int(crop[1]))
+        self.input_size = tuple(int(v) for v in input_size) if input_size else self.crop
         self.mode = mode
         self.canonical_focal = float(canonical_focal)
         self.augmentation = augmentation
         self.seed = int(seed)
         self.depth_range = depth_range
+        self.normal_labels = [has_normal_labels(clip, unlabelled_driving) for clip in clips]
         self.epoch = 0
-        self._cache: tuple[int, dict] | None = None
+        self.store = ClipStore(clips)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -177,27 +217,17 @@ class ShardDataset(Dataset):
     def __len__(self) -> int:
         return len(self.items)
 
-    def _clip(self, c: int) -> dict:
-        if self._cache is None or self._cache[0] != c:
-            path = self.clips[c]["path"]
-            try:
-                with np.load(path) as data:
-                    arrays = {k: data[k] for k in SHARD_KEYS}
-            except (OSError, KeyError, ValueError) as exc:
-                raise SlamPriorError(f"{path}: cannot read training clip ({exc}); rewrite the shards") from exc
-            self._cache = (c, arrays)
-        return self._cache[1]
-
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         c, f = self.items[index]
-        clip = self._clip(c)
-        depth = clip["depth"][f].astype(np.float32)
-        cam = Pinhole.from_K(clip["K"], depth.shape[1], depth.shape[0])
+        rgb, depth, normal, k = self.store.frame(c, f)
+        cam = Pinhole.from_K(k, depth.shape[1], depth.shape[0])
         rng = None if self.augmentation is None else np.random.default_rng([self.seed, self.epoch, index])
-        sample = canonical_sample(clip["rgb"][f], depth, clip["normal"][f].astype(np.float32), cam, self.crop,
-                                  self.mode, self.canonical_focal, self.augmentation or Augmentation.none(), rng)
+        sample = canonical_sample(rgb, depth, normal, cam, self.crop, self.mode, self.canonical_focal,
+                                  self.augmentation or Augmentation.none(), rng, self.input_size)
         out = {k: torch.from_numpy(v) for k, v in sample.items()}
         low, high = self.depth_range
         out["depth_mask"] = (out["depth"] > low) & (out["depth"] < high)
         out["normal_mask"] = out["depth_mask"] & (out["normal"].norm(dim=0, keepdim=True) > 0.5)
+        if not self.normal_labels[c]:
+            out["normal_mask"] &= False
         return out

@@ -23,6 +23,11 @@ def _zero(like: torch.Tensor) -> torch.Tensor:
     return like.sum() * 0.0
 
 
+def _unit(vectors: torch.Tensor, dim: int) -> torch.Tensor:
+    """Unit vectors along `dim` (zero stays zero); F.normalize's vector_norm is several times slower on CPU."""
+    return vectors / vectors.square().sum(dim=dim, keepdim=True).clamp_min(EPS * EPS).sqrt()
+
+
 def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean of `values` over `mask` (same shape), 0 attached to the graph when the mask is empty."""
     mask = mask.to(values.dtype)
@@ -84,21 +89,60 @@ def _median_mad_normalise(values: torch.Tensor, mask: torch.Tensor) -> torch.Ten
     return centred / (mad + EPS)
 
 
+def box_samples(boxes: torch.Tensor, width: int, samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """B×M×K flat pixel indices drawn uniformly (with replacement) inside each box of B×M×4 boxes."""
+    top, left, bh, bw = boxes.unbind(-1)
+    shape = (*boxes.shape[:2], samples)
+    rows = top[..., None] + (torch.rand(shape, generator=generator) * bh[..., None]).long()
+    cols = left[..., None] + (torch.rand(shape, generator=generator) * bw[..., None]).long()
+    return rows * width + cols
+
+
+def rpnl_reference(gt: torch.Tensor, mask: torch.Tensor | None, boxes: torch.Tensor,
+                   samples: int | None = None, generator: torch.Generator | None = None):
+    """What RPNL needs of the labels, computed once per batch and shared by the iterations of a sequence loss.
+
+    samples: None uses every pixel of each box; K draws K pixels per box (uniform, with replacement), an
+    unbiased estimate of the per-box mean that costs K instead of H·W values per box (the full version
+    is most of a training step on a CPU). Returns (B×M×K flat indices or None, B×M×K|HW bool valid labels
+    in the box, the labels median/MAD-normalised in each box).
+    """
+    b, _, h, w = gt.shape
+    valid = (valid_depth(gt) if mask is None else valid_depth(gt) & mask).flatten(1)
+    if samples is None:
+        index = None
+        inside = _box_masks(boxes, h, w, gt.device).flatten(2) & valid[:, None]
+        values = gt.flatten(1)[:, None].expand(inside.shape)
+    else:
+        index = box_samples(boxes, w, samples, generator).to(gt.device).flatten(1)
+        inside = torch.gather(valid, 1, index).view(b, -1, samples)
+        values = torch.gather(gt.flatten(1), 1, index).view(inside.shape)
+        index = index.view(inside.shape)
+    return index, inside, _median_mad_normalise(values, inside)
+
+
 def rpnl_loss(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor | None = None,
               boxes: torch.Tensor | None = None, num_boxes: int = 32, min_pixels: int = 16,
-              generator: torch.Generator | None = None) -> torch.Tensor:
+              generator: torch.Generator | None = None, reference=None) -> torch.Tensor:
     """Random proposal normalisation loss: in each box, L1 between the median/MAD-normalised depths.
 
     boxes: B×M×4 (top, left, height, width) pixels, or None to draw `num_boxes` with `random_boxes`.
-    Boxes with fewer than `min_pixels` valid pixels are skipped. Invariant to any positive affine
-    change of the prediction within a box.
+    Boxes with fewer than `min_pixels` valid pixels (or samples) are skipped. Invariant to any positive
+    affine change of the prediction within a box. reference: `rpnl_reference(gt, mask, boxes, ...)` when
+    the caller has it (the prediction must then be valid wherever the label is, as the network's clamped
+    depth is).
     """
     b, _, h, w = pred.shape
-    if boxes is None:
-        boxes = random_boxes(b, h, w, num_boxes, generator=generator)
-    inside = _box_masks(boxes, h, w, pred.device).flatten(2) & depth_mask(pred, gt, mask).flatten(1)[:, None]
-    p = _median_mad_normalise(pred.flatten(1)[:, None].expand(inside.shape), inside)
-    g = _median_mad_normalise(gt.flatten(1)[:, None].expand(inside.shape), inside)
+    if reference is None:
+        if boxes is None:
+            boxes = random_boxes(b, h, w, num_boxes, generator=generator)
+        reference = rpnl_reference(gt, depth_mask(pred, gt, mask), boxes)
+    index, inside, g = reference
+    if index is None:
+        values = pred.flatten(1)[:, None].expand(inside.shape)
+    else:
+        values = torch.gather(pred.flatten(1), 1, index.flatten(1)).view(inside.shape)
+    p = _median_mad_normalise(values, inside)
     n = inside.sum(dim=-1)
     per_box = ((p - g).abs() * inside).sum(dim=-1) / n.clamp_min(1)
     used = n >= min_pixels
@@ -141,8 +185,8 @@ def vnl_loss(pred: torch.Tensor, gt: torch.Tensor, intrinsics, mask: torch.Tenso
     unit = edges_g / length.clamp_min(EPS)[..., None]
     cos = torch.stack([(unit[:, :, i] * unit[:, :, j]).sum(-1) for i, j in ((0, 1), (0, 2), (1, 2))], dim=-1)
     ok = ok & (cos.abs() < max_cos).all(dim=-1) & (length > min_edge).all(dim=-1)
-    n_pred = F.normalize(torch.cross(pp[:, :, 1] - pp[:, :, 0], pp[:, :, 2] - pp[:, :, 0], dim=-1), dim=-1, eps=EPS)
-    n_gt = F.normalize(torch.cross(pg[:, :, 1] - pg[:, :, 0], pg[:, :, 2] - pg[:, :, 0], dim=-1), dim=-1, eps=EPS)
+    n_pred = _unit(torch.cross(pp[:, :, 1] - pp[:, :, 0], pp[:, :, 2] - pp[:, :, 0], dim=-1), dim=-1)
+    n_gt = _unit(torch.cross(pg[:, :, 1] - pg[:, :, 0], pg[:, :, 2] - pg[:, :, 0], dim=-1), dim=-1)
     return _masked_mean((n_pred - n_gt).abs().sum(dim=-1), ok)
 
 
@@ -201,9 +245,9 @@ def pwn_loss(pred_normal: torch.Tensor, gt_normal: torch.Tensor, index_a: torch.
     Invariant to a common rotation of all predicted normals.
     """
     def cos(normal):
-        flat = F.normalize(normal, dim=1, eps=EPS).flatten(2)
-        a = torch.gather(flat, 2, index_a[:, None].expand(-1, 3, -1))
-        b = torch.gather(flat, 2, index_b[:, None].expand(-1, 3, -1))
+        flat = normal.flatten(2)
+        a = _unit(torch.gather(flat, 2, index_a[:, None].expand(-1, 3, -1)), dim=1)
+        b = _unit(torch.gather(flat, 2, index_b[:, None].expand(-1, 3, -1)), dim=1)
         return (a * b).sum(dim=1)
 
     return _masked_mean((cos(pred_normal) - cos(gt_normal)).abs(), pair_valid)
@@ -216,7 +260,7 @@ def vmf_angular_nll(pred_normal: torch.Tensor, kappa: torch.Tensor, gt_normal: t
 
     For a fixed θ it is smallest where 2κ/(κ² + 1) + π/(1 + e^(κπ)) = θ (κ ≈ 2/θ for small θ).
     """
-    cos = (F.normalize(pred_normal, dim=1, eps=EPS) * gt_normal).sum(dim=1, keepdim=True)
+    cos = (_unit(pred_normal, dim=1) * gt_normal).sum(dim=1, keepdim=True)
     theta = torch.acos(cos.clamp(-1 + 1e-6, 1 - 1e-6))
     nll = -torch.log(kappa**2 + 1) + kappa * theta + F.softplus(-kappa * math.pi)
     return _masked_mean(nll, mask & (kappa > 0))
@@ -235,7 +279,7 @@ def depth_normal_consistency_loss(depth: torch.Tensor, normal: torch.Tensor, int
     if mask is not None:
         valid = valid & mask
     w = weight.clamp_min(0.0) * valid
-    disagreement = 1.0 - (from_depth * F.normalize(normal, dim=1, eps=EPS)).sum(dim=1, keepdim=True)
+    disagreement = 1.0 - (from_depth * _unit(normal, dim=1)).sum(dim=1, keepdim=True)
     return (w * disagreement).sum() / w.sum().clamp_min(EPS)
 
 

@@ -32,6 +32,7 @@ class LossSettings:
     gamma: float = 0.9
     variance_focus: float = 0.15
     num_boxes: int = 16
+    rpnl_samples: int | None = 512  # pixels drawn per RPNL box; None: every pixel of the box
     num_triplets: int = 1000
     num_edge_pairs: int = 500
     num_plane_pairs: int = 500
@@ -54,6 +55,7 @@ def sequence_loss(outputs: dict, batch: dict, settings: LossSettings = LossSetti
     b, _, h, w = gt.shape
     gt_fitted, gt_fitted_ok = depth_to_normal(torch.where(mask, gt, 0.0), k)
     boxes = losses.random_boxes(b, h, w, settings.num_boxes, generator=generator)
+    rpnl_reference = losses.rpnl_reference(gt, mask, boxes, settings.rpnl_samples, generator)
     triplets = losses.sample_triplets(mask, settings.num_triplets, generator)
     pairs = losses.sample_normal_pairs(gt_fitted, gt_fitted_ok, settings.num_edge_pairs, settings.num_plane_pairs,
                                        generator=generator)
@@ -66,7 +68,7 @@ def sequence_loss(outputs: dict, batch: dict, settings: LossSettings = LossSetti
         fitted = depth_to_normal(depth, k)
         terms = {
             "silog": losses.silog_loss(depth, gt, mask, settings.variance_focus),
-            "rpnl": losses.rpnl_loss(depth, gt, mask, boxes=boxes),
+            "rpnl": losses.rpnl_loss(depth, gt, mask, reference=rpnl_reference),
             "vnl": losses.vnl_loss(depth, gt, k, mask, triplets=triplets),
             "pwn": losses.pwn_loss(fitted[0], gt_fitted, *pairs),
             "normal": losses.vmf_angular_nll(normal, kappa, batch["normal"], batch["normal_mask"]),

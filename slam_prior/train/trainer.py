@@ -36,7 +36,7 @@ from slam_prior.io.atomic import atomic_write, atomic_write_text
 from slam_prior.prior import build_model, get_config
 from slam_prior.prior.checkpoint import save_checkpoint, strict_load
 from slam_prior.prior.config import ModelConfig
-from slam_prior.prior.device import resolve_device
+from slam_prior.prior.device import autocast, resolve_device
 from slam_prior.train.data import Augmentation, ShardDataset, read_index, split_clips
 from slam_prior.train.objective import LossSettings, sequence_loss
 
@@ -55,6 +55,8 @@ class TrainSettings:
     steps: int = 1000
     batch_size: int = 4  # per process
     crop: tuple[int, int] | None = None  # network input (H, W) pixels; None: the config's input_size
+    input_size: tuple[int, int] | None = None  # inference input (H, W) the images are fitted into before
+    # cropping (CSTM label / none); None: the config's input_size
     cstm_mode: str = "label"
     canonical_focal: float | None = None  # pixels; None: the config's
     lr: float = 2e-4
@@ -70,6 +72,9 @@ class TrainSettings:
     seed: int = 0
     workers: int = 0
     device: str = "auto"  # "auto": cuda:<local rank> when available, else cpu
+    precision: str = "auto"  # network forward/backward: "auto" (bf16 autocast on CUDA and on CPUs with native
+    # bf16), "bf16" or "fp32"; weights, optimiser and losses stay float32
+    unlabelled_driving: float = 0.5  # fraction of driving clips whose normal labels are not used
     time_limit: float | None = None  # seconds of this run() after which training stops (and saves)
     losses: LossSettings = field(default_factory=LossSettings)
 
@@ -93,6 +98,7 @@ class TrainSettings:
         data = dict(data)
         data["losses"] = LossSettings(**data.get("losses", {}))
         data["crop"] = tuple(data["crop"]) if data.get("crop") else None
+        data["input_size"] = tuple(data["input_size"]) if data.get("input_size") else None
         return cls(**data)
 
 
@@ -158,12 +164,14 @@ class Trainer:
         config = settings.model_config()
         depth_range = (config.min_depth, config.max_depth)
         common = {"crop": settings.input_crop(), "mode": settings.cstm_mode, "canonical_focal": settings.focal(),
-                  "depth_range": depth_range}
-        self.train_data = ShardDataset(train_clips, augmentation=Augmentation(), seed=settings.seed, **common)
+                  "depth_range": depth_range, "input_size": settings.input_size or config.input_size}
+        self.train_data = ShardDataset(train_clips, augmentation=Augmentation(), seed=settings.seed,
+                                       unlabelled_driving=settings.unlabelled_driving, **common)
         self.val_data = ShardDataset(val_clips, **common) if val_clips else None
         if model is not None and model.config.name != config.name:
             raise SlamPriorError(f"trainer: the given model is a {model.config.name}, settings ask for {config.name}")
         self.model = (model if model is not None else build_model(config)).to(self.device)
+        self.model = self.model.to(memory_format=torch.channels_last)  # faster convolutions on CPU (oneDNN)
         self.optimizer = torch.optim.AdamW(parameter_groups(self.model, settings.weight_decay), lr=settings.lr)
         self.schedule = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer, lambda step: learning_rate_factor(step, settings))
@@ -244,7 +252,10 @@ class Trainer:
         """One optimisation step on a batch; returns the loss terms and the LR used."""
         self.network.train()
         batch = {k: v.to(self.device) for k, v in batch.items()}
-        outputs = self.network(batch["image"])
+        with autocast(self.device, self.settings.precision):
+            outputs = self.network(batch["image"].contiguous(memory_format=torch.channels_last))
+        outputs = {k: [v.float() for v in value] if isinstance(value, list) else value.float()
+                   for k, value in outputs.items()}
         total, terms = sequence_loss(outputs, batch, self.settings.losses, self.generator)
         if not torch.isfinite(total):
             raise SlamPriorError(f"training diverged at step {self.step}: loss is {float(total)}; lower --lr")
@@ -264,7 +275,8 @@ class Trainer:
         abs_rel, delta1 = [], []
         loader = DataLoader(self.val_data, self.settings.batch_size, shuffle=False)
         for batch in loader:
-            pred = self.model(batch["image"].to(self.device), all_iterations=False)["depth"].float().cpu()
+            with autocast(self.device, self.settings.precision):
+                pred = self.model(batch["image"].to(self.device), all_iterations=False)["depth"].float().cpu()
             for p, g, m in zip(pred[:, 0].numpy(), batch["depth"][:, 0].numpy(), batch["depth_mask"][:, 0].numpy(),
                                strict=True):
                 if m.any():
