@@ -66,13 +66,18 @@ def write_training_shards(out_dir: str | Path, n_clips: int, frames_per_clip: in
     out_dir.mkdir(parents=True, exist_ok=True)
     index_path = out_dir / INDEX_FILE
     index = {"format": FORMAT, "seed": int(seed), "frames_per_clip": int(frames_per_clip), "clips": []}
+    written = {}
     if index_path.is_file():
         previous = json.loads(index_path.read_text())
         if {k: previous.get(k) for k in ("format", "seed", "frames_per_clip")} != {
                 k: index[k] for k in ("format", "seed", "frames_per_clip")}:
             raise SlamPriorError(f"{index_path}: shards of other settings are here; choose another folder or delete it")
+        written = {entry["file"]: entry for entry in previous["clips"]}
     for entry in tqdm(clip_plan(seed, n_clips, frames_per_clip), desc="shards", unit="clip", disable=not progress):
         path = out_dir / entry["file"]
+        if path.is_file() and entry["file"] in written:  # finished by an earlier run: not even the scene is built
+            index["clips"].append(written[entry["file"]])
+            continue
         frames = entry["start"] + entry["stride"] * (frames_per_clip - 1) + 1
         sequence = make_sequence(entry["scene"], frames=frames, seed=entry["seed"], width=entry["width"],
                                  height=entry["height"], fx=entry["fx"], shadows=entry["scene"] == "driving")
