@@ -25,7 +25,7 @@ import torch
 
 from slam_prior.evaluation.kitti import kitti_metric
 from slam_prior.evaluation.report import machine_description
-from slam_prior.evaluation.trajectory import align
+from slam_prior.evaluation.trajectory import align, alignment_for_prior
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.pipeline import run_slam
 from slam_prior.slam import SlamConfig
@@ -33,8 +33,7 @@ from slam_prior.slam.frontend import FrontendOptions
 from slam_prior.synthetic import make_sequence
 from slam_prior.types import Trajectory
 
-MODES = ("none", "noisy-gt", "gt")
-ALIGNMENT = {"none": "sim3", "noisy-gt": "none", "gt": "none"}
+MODES = ("none", "noisy-gt", "gt")  # the defaults; --modes also takes shipped priors and checkpoints
 
 
 def render(seed: int, frames: int) -> tuple[list, Trajectory]:
@@ -48,7 +47,7 @@ def render(seed: int, frames: int) -> tuple[list, Trajectory]:
 
 
 def score(gt: Trajectory, est: Trajectory, mode: str) -> tuple[float, float, float]:
-    aligned, alignment = align(gt, est, ALIGNMENT[mode])
+    aligned, alignment = align(gt, est, alignment_for_prior(mode))
     result = kitti_metric(gt, aligned)
     return result.t_rel, result.r_rel, alignment.scale
 
@@ -136,7 +135,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=900, help="frames per sequence (10 Hz)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--modes", nargs="*", default=list(MODES), choices=MODES)
+    parser.add_argument("--modes", nargs="*", default=list(MODES),
+                        help="priors: none, noisy-gt, gt, a shipped prior (tiny-synth) or a checkpoint path")
     parser.add_argument("--out", default="/tmp/bench_slam", help="folder for the run folders")
     parser.add_argument("--results", default="eval/results/slam.md")
     parser.add_argument("--window-sizes", type=int, nargs="*", default=[4, 6, 8, 12])

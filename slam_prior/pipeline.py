@@ -26,6 +26,7 @@ from slam_prior.evaluation.odometry import evaluate_odometry
 from slam_prior.evaluation.plots import plot_segment_errors, plot_top_view
 from slam_prior.evaluation.reconstruction import reconstruction_metrics
 from slam_prior.evaluation.report import odometry_summary, write_json
+from slam_prior.evaluation.trajectory import alignment_for_prior
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import write_kitti, write_tum
 from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_cloud
@@ -149,12 +150,12 @@ def keyframe_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float
                           voxel_size=voxel_size)
 
 
-def evaluate_run(summary: RunSummary, metric: bool, mesh=None, gt_mesh_path: Path | None = None,
+def evaluate_run(summary: RunSummary, alignment: str, mesh=None, gt_mesh_path: Path | None = None,
                  plot_dir: Path | None = None) -> dict:
-    """Trajectory metrics against the ground truth (no alignment when `metric`, else Sim3, as monocular
-    methods are reported) and, with a ground-truth mesh, reconstruction metrics of the aligned map."""
+    """Trajectory metrics against the ground truth after `alignment` (see `alignment_for_prior`) and, with a
+    ground-truth mesh, reconstruction metrics of the aligned map."""
     gt = summary.ground_truth
-    odometry = evaluate_odometry(gt, summary.trajectory, "none" if metric else "sim3")
+    odometry = evaluate_odometry(gt, summary.trajectory, alignment)
     metrics = {"trajectory": odometry_summary(odometry)}
     if plot_dir is not None:
         plot_top_view(gt, odometry.est_aligned, plot_dir / "top_view.png", title="estimate vs ground truth")
@@ -194,6 +195,17 @@ class PipelineOptions:
     progress: bool = True
 
 
+def speed_summary(summary: RunSummary) -> dict:
+    """Frames, keyframes and rates of a run: tracking alone, the depth prior, the final BA and overall
+    (frames / (tracking + prior + final BA) seconds), frames/s and seconds."""
+    frames = len(summary.positions)
+    track_seconds = frames / max(summary.tracking_fps, 1e-9)
+    total = track_seconds + summary.prior_seconds + summary.terminate_seconds
+    return {"frames": frames, "keyframes": len(summary.result.keyframe_indices),
+            "tracking_fps": summary.tracking_fps, "prior_seconds": summary.prior_seconds,
+            "final_ba_seconds": summary.terminate_seconds, "overall_fps": frames / max(total, 1e-9)}
+
+
 @dataclass
 class PipelineResult:
     summary: RunSummary
@@ -222,8 +234,9 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
         metrics = None
         if summary.ground_truth is not None and len(summary.trajectory) >= 2:
             viz.log_trajectory("ground_truth", summary.ground_truth)
-            metrics = evaluate_run(summary, metric=options.prior != "none", mesh=mesh,
+            metrics = evaluate_run(summary, alignment_for_prior(options.prior), mesh=mesh,
                                    gt_mesh_path=getattr(frames, "gt_mesh_path", None), plot_dir=out / "plots")
+            metrics["speed"] = speed_summary(summary)
             write_json(out / "metrics.json", metrics)
     finally:
         viz.close()

@@ -98,3 +98,19 @@ def machine_description() -> str:
 def markdown_header(title: str, command: str) -> str:
     """Title, the exact command and the machine, as the first lines of an eval/results/*.md file."""
     return f"# {title}\n\nCommand:\n\n```\n{command}\n```\n\nMachine: {machine_description()}\n\n"
+
+
+def run_comparison(runs: dict[str, dict]) -> str:
+    """A terminal table of runs side by side: name → metrics.json contents (trajectory and speed)."""
+    header = f"{'run':<24} {'align':>6} {'t_rel %':>8} {'r_rel °/100m':>12} {'ATE m':>7} {'scale':>6} {'frames/s':>9}"
+    lines = [header, "-" * len(header)]
+    for name, metrics in runs.items():
+        t, speed = metrics["trajectory"], metrics.get("speed", {})
+        cells = [t["align"], _number(t["t_rel"], 8, 2), _number(t["r_rel"], 12, 2), _number(t["ate_rmse"], 7, 3),
+                 _number(t["scale"], 6, 3), _number(speed.get("overall_fps"), 9, 1)]
+        lines.append(f"{name:<24} {cells[0]:>6} " + " ".join(cells[1:]))
+    return "\n".join(lines)
+
+
+def _number(value, width: int, digits: int) -> str:
+    return f"{value:>{width}.{digits}f}" if value is not None else f"{'–':>{width}}"

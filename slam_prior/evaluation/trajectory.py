@@ -44,6 +44,12 @@ class PoseErrors:
     rpe_rot: float  # degrees per frame step
 
 
+def alignment_for_prior(prior: str | None) -> str:
+    """How a run is scored: a metric prior's trajectory as it is ('none'), monocular ('none' prior) after
+    a Sim3 fit, as monocular methods are reported."""
+    return "sim3" if prior in (None, "none") else "none"
+
+
 def _check_pair(gt: Trajectory, est: Trajectory) -> None:
     if len(gt) != len(est):
         raise SlamPriorError(
