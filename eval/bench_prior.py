@@ -1,7 +1,9 @@
-"""Speed of the depth-normal prior: ViT-S at 616×1064 (latency, peak memory) and `tiny` at 196×644 (fps).
+"""Speed of the depth-normal prior: ViT-S at 616×1064 (latency, peak memory) and `tiny` at 196×644 (fps),
+in fp32 and under bf16 autocast, with the bf16 depth's deviation from the fp32 depth of the same weights.
 
-Weights are random (speed does not depend on them). Each figure is the median of --runs timed calls after
---warmup untimed ones; "network" times the forward pass on a model-input tensor, "infer" the whole
+Weights are random (speed does not depend on them) unless --tiny names a trained tiny prior (a shipped
+name such as tiny-synth, or a checkpoint). Each figure is the median of --runs timed calls after --warmup
+untimed ones; "network" times the forward pass on a model-input tensor, "infer" the whole
 DepthPrior.infer recipe on a real KITTI frame (resize, pad, network, un-pad, upsample).
 
     .venv/bin/python eval/bench_prior.py --threads 1 2 --out eval/results/prior_speed.md
@@ -25,6 +27,7 @@ from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.images import read_rgb
 from slam_prior.prior import DepthPrior, build_model
 from slam_prior.prior.checkpoint import OFFICIAL_METADATA
+from slam_prior.prior.device import autocast
 
 KITTI_FRAME = Path(__file__).resolve().parents[2] / "shared/data/real/kitti_demo/rgb/0000000005.png"
 KITTI_K = (707.0493, 707.0493, 604.0814, 180.5066)
@@ -47,16 +50,28 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux reports KiB
 
 
-def bench(name: str, image: np.ndarray, warmup: int, runs: int) -> dict:
+def load(name: str, precision: str, tiny: str | None) -> DepthPrior:
+    if name == "tiny" and tiny:
+        return DepthPrior.load(tiny, precision=precision)
     torch.manual_seed(0)
-    prior = DepthPrior(build_model(name), OFFICIAL_METADATA)
+    return DepthPrior(build_model(name), OFFICIAL_METADATA, precision=precision)
+
+
+def bench(name: str, image: np.ndarray, warmup: int, runs: int, precision: str, tiny: str | None) -> dict:
+    prior = load(name, precision, tiny)
     x = torch.randn(1, 3, *prior.config.input_size)
     rss_loaded = peak_rss_mib()
-    with torch.inference_mode():
+    with torch.inference_mode(), autocast(prior.device, precision):
         network, network_cpu = median_seconds(lambda: prior.model(x, all_iterations=False), warmup, runs)
     recipe, recipe_cpu = median_seconds(lambda: prior.infer(image, KITTI_K), warmup, runs)
+    deviation = np.nan, np.nan
+    if precision != "fp32":
+        reference = load(name, "fp32", tiny).infer(image, KITTI_K).depth
+        relative = np.abs(prior.infer(image, KITTI_K).depth / np.maximum(reference, 1e-6) - 1.0)
+        deviation = float(np.median(relative)), float(np.quantile(relative, 0.99))
     return {
-        "name": name, "input": "×".join(map(str, prior.config.input_size)),
+        "name": f"{name} ({tiny})" if name == "tiny" and tiny else name, "precision": precision,
+        "deviation": deviation, "input": "×".join(map(str, prior.config.input_size)),
         "params": sum(p.numel() for p in prior.model.parameters()) / 1e6,
         "network_ms": 1000 * network, "infer_ms": 1000 * recipe,
         "network_cpu_ms": 1000 * network_cpu, "infer_cpu_ms": 1000 * recipe_cpu,
@@ -70,17 +85,22 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="write a markdown table here")
+    parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
+    parser.add_argument("--models", nargs="+", default=["tiny", "vit_small"], choices=["tiny", "vit_small"])
+    parser.add_argument("--tiny", help="a trained tiny prior (shipped name or checkpoint) instead of random weights")
     args = parser.parse_args()
     image = read_rgb(KITTI_FRAME)
     load_before = os.getloadavg()[0]
     rows = []
     for threads in args.threads:
         torch.set_num_threads(threads)
-        rows += [bench("tiny", image, args.warmup, 4 * args.runs) | {"threads": threads},
-                 bench("vit_small", image, args.warmup, args.runs) | {"threads": threads}]
+        for name in args.models:
+            for precision in args.precisions:
+                runs = 4 * args.runs if name == "tiny" else args.runs
+                rows.append(bench(name, image, args.warmup, runs, precision, args.tiny) | {"threads": threads})
     load_after = os.getloadavg()[0]
     lines = [
-        "# Depth prior speed (CPU, fp32)",
+        "# Depth prior speed (CPU, fp32 and bf16 autocast)",
         "",
         f"Command: `.venv/bin/python eval/bench_prior.py {' '.join(sys.argv[1:])}`",
         f"Machine: {machine_description()}, torch {torch.__version__}; "
@@ -88,20 +108,22 @@ def main() -> int:
         f"Medians of {4 * args.runs} (tiny) / {args.runs} (vit_small) runs after {args.warmup} warm-up; random "
         "weights; infer = full recipe on the 1242×375 KITTI frame 0000000005.png.",
         "",
-        "| model | threads | input H×W | params (M) | network ms | network fps | infer ms | infer fps "
-        "| network CPU ms | infer CPU ms | peak RSS MiB |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| model | precision | threads | input H×W | params (M) | network ms | network fps | infer ms | infer fps "
+        "| network CPU ms | infer CPU ms | peak RSS MiB | depth vs fp32: median / p99 relative |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
-            f"| {r['name']} | {r['threads']} | {r['input']} | {r['params']:.1f} | {r['network_ms']:.0f} | "
-            f"{1000 / r['network_ms']:.1f} | {r['infer_ms']:.0f} | {1000 / r['infer_ms']:.1f} | "
-            f"{r['network_cpu_ms']:.0f} | {r['infer_cpu_ms']:.0f} | {r['rss_peak']:.0f} |"
+            f"| {r['name']} | {r['precision']} | {r['threads']} | {r['input']} | {r['params']:.1f} | "
+            f"{r['network_ms']:.0f} | {1000 / r['network_ms']:.1f} | {r['infer_ms']:.0f} | {1000 / r['infer_ms']:.1f} | "
+            f"{r['network_cpu_ms']:.0f} | {r['infer_cpu_ms']:.0f} | {r['rss_peak']:.0f} | "
+            + ("–" if np.isnan(r["deviation"][0]) else f"{100 * r['deviation'][0]:.2f} % / {100 * r['deviation'][1]:.2f} %")
+            + " |"
         )
     lines += ["", "CPU ms is the process CPU time per call summed over threads: with one thread it is what the "
               "call takes on an otherwise idle core, a figure that other jobs on the machine disturb less.",
               "", "Peak RSS is the process maximum so far (the Python runtime and earlier rows included); "
-              f"after loading vit_small the first time it was {rows[1]['rss_loaded']:.0f} MiB."]
+              f"after loading the last model it was {rows[-1]['rss_loaded']:.0f} MiB."]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out is not None:

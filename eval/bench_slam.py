@@ -95,7 +95,9 @@ def markdown(runs: list[dict], windows: list[dict], args, paths: dict, speed: di
         f"{os.getloadavg()[0]:.1f} when this table was written.",
         "",
         "KITTI devkit metric over the whole trajectory (one pose per input frame). `none` is Sim3-aligned "
-        "(its fitted scale in the last column); `noisy-gt` and `gt` are scored metric, without alignment. "
+        "(its fitted scale in the last column); `noisy-gt`, `gt` and network priors (e.g. the shipped "
+        "`tiny-synth`, whose confidence weights the prior unless marked 'no confidence') are scored metric, "
+        "without alignment. "
         "`noisy-gt` is ground-truth depth with a per-frame log-normal scale error (σ 5 %), a smooth 10 % "
         "relative error, 5 % holes and 0.5 % gross outliers. Tracking rate: SlamSystem.track only, depth "
         "prior excluded, wall clock on a machine shared with other jobs.",
@@ -144,6 +146,8 @@ def main() -> int:
     parser.add_argument("--speed-frames", type=int, default=200)
     parser.add_argument("--speed-repeats", type=int, default=0, help="timed gt runs for the speed section")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
+    parser.add_argument("--without-confidence", action="store_true",
+                        help="also run each network prior with its confidence left out of the BA weights")
     args = parser.parse_args()
     args.load_start = os.getloadavg()[0]
     torch.set_num_threads(args.threads)
@@ -151,15 +155,19 @@ def main() -> int:
     for seed in args.seeds:
         frame_list, gt = render(seed, args.frames)
         paths[seed] = gt.path_length()
-        for mode in args.modes:
-            summary = run_slam(frame_list, mode, SlamConfig(), Path(args.out) / f"seed{seed}" / mode, seed=seed)
+        variants = [(mode, mode, True) for mode in args.modes]
+        if args.without_confidence:  # network priors once more with the prior weighted alike everywhere
+            variants += [(f"{mode} (no confidence)", mode, False) for mode in args.modes if mode not in MODES]
+        for label, mode, confidence in variants:
+            summary = run_slam(frame_list, mode, SlamConfig(prior_confidence=confidence),
+                               Path(args.out) / f"seed{seed}" / label.replace(" ", "_"), seed=seed)
             t_rel, r_rel, scale = score(gt, summary.trajectory, mode)
             stats = summary.result.stats
-            runs.append({"seed": seed, "mode": mode, "t_rel": t_rel, "r_rel": r_rel, "scale": scale,
+            runs.append({"seed": seed, "mode": label, "t_rel": t_rel, "r_rel": r_rel, "scale": scale,
                          "keyframes": len(summary.result.keyframe_indices), "lost": stats["tracking_lost"],
                          "fps": summary.tracking_fps, "cpu_fps": len(frame_list) / stats["track_cpu_seconds"],
                          "terminate": summary.terminate_seconds})
-            print(f"seed {seed} {mode}: t_rel {t_rel:.2f} % r_rel {r_rel:.2f} deg/100m, "
+            print(f"seed {seed} {label}: t_rel {t_rel:.2f} % r_rel {r_rel:.2f} deg/100m, "
                   f"{summary.tracking_fps:.1f} frames/s", flush=True)
             atomic_write_text(args.results, markdown(runs, windows, args, paths, speed))
         if seed == args.seeds[0] and args.window_sizes:

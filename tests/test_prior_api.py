@@ -125,3 +125,22 @@ def test_cstm_image_mode_resizes_to_the_canonical_focal(images):
     camera = Pinhole.coerce((2000.0, 2000.0, 160.0, 48.0), 320, 97)
     _, (layout,) = prior.predict_canonical([images[0]], [camera])
     assert layout.scale == 0.5 and layout.resized_hw == (48, 160)
+
+
+def test_without_cstm_the_network_depth_is_metric_as_it_is():
+    depth = np.array([[2.0, 8.0]], np.float32)
+    np.testing.assert_array_equal(label_to_canonical(depth, 500.0, 1000.0, mode="none"), depth)
+    assert canonical_to_metric_scale(500.0, 1000.0, mode="none") == 1.0
+    assert image_scale("none", 500.0, 0.8, 1000.0) == 0.8
+
+
+def test_precision_choice():
+    from slam_prior.prior.device import cpu_has_native_bf16, uses_bf16
+
+    cpu = resolve_device("cpu")
+    assert uses_bf16(cpu, "bf16") and not uses_bf16(cpu, "fp32")
+    assert uses_bf16(cpu, "auto") == cpu_has_native_bf16()
+    with pytest.raises(SlamPriorError, match="precision"):
+        uses_bf16(cpu, "fp16")
+    with pytest.raises(SlamPriorError, match="precision"):
+        DepthPrior(build_model("tiny"), OFFICIAL_METADATA, precision="half")

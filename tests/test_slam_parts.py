@@ -12,7 +12,7 @@ from slam_prior.slam.correspondence import DisFlow
 from slam_prior.slam.filler import interpolate
 from slam_prior.slam.graph import FactorGraph, proximity_pairs, temporal_pairs
 from slam_prior.slam.keyframes import KeyframeBuffer
-from slam_prior.slam.priors import NoisyGroundTruthPrior, ground_truth_prior, make_prior
+from slam_prior.priors import NoisyGroundTruthPrior, ground_truth_prior, make_prior
 from slam_prior.types import Frame
 
 

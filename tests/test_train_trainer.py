@@ -76,6 +76,15 @@ def test_checkpoints_round_trip_and_resume_continues_the_step_count(tmp_path):
     assert int(resumed.optimizer.state_dict()["state"][0]["step"]) == 3
 
 
+def test_resume_with_a_lower_learning_rate_follows_the_new_schedule(tmp_path):
+    train(settings(tmp_path, steps=2))
+    lowered = Trainer(settings(tmp_path, steps=6, lr=2e-4))
+    expected = 2e-4 * learning_rate_factor(2, lowered.settings)
+    assert lowered.optimizer.param_groups[0]["lr"] == pytest.approx(expected)
+    lowered.run()
+    assert lowered.optimizer.param_groups[0]["lr"] == pytest.approx(2e-4 * learning_rate_factor(6, lowered.settings))
+
+
 def test_time_limit_stops_and_saves(tmp_path):
     record = train(settings(tmp_path, steps=50, time_limit=0.0))
     assert record["step"] == 1 and "abs_rel" in record

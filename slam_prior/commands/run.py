@@ -21,6 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     slam.add_argument("--keyframe-flow", type=float, help="mean flow (px at 1/8 resolution) for a new keyframe")
     slam.add_argument("--flow-preset", choices=["ultrafast", "fast", "medium"], help="OpenCV DIS preset")
     slam.add_argument("--prior-alpha", type=float, help="weight of the depth-prior residual in the BA")
+    slam.add_argument("--no-prior-confidence", action="store_true",
+                      help="weight the depth prior alike everywhere instead of by the network's confidence")
     slam.add_argument("--no-global-ba", action="store_true", help="skip the final global bundle adjustment")
     slam.add_argument("--device", default="cpu", help="device of the depth network: cpu, cuda, cuda:1, mps")
     output = parser.add_argument_group("map and view")
@@ -44,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
 
     overrides = {"keyframe_flow": args.keyframe_flow, "flow_preset": args.flow_preset,
                  "prior_alpha": args.prior_alpha}
-    config = SlamConfig(**{k: v for k, v in overrides.items() if v is not None}, backend=not args.no_global_ba)
+    config = SlamConfig(**{k: v for k, v in overrides.items() if v is not None}, backend=not args.no_global_ba,
+                        prior_confidence=not args.no_prior_confidence)
     options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=not args.no_map,
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device)
     result = run_pipeline(dataset, options, args.out, extra_settings={"dataset": str(args.path)})

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -161,18 +163,20 @@ class ClipStore:
     normals int8 (×127). Random access then costs no decompression (an npz clip takes ~50 ms to read)."""
 
     def __init__(self, clips: list[dict]) -> None:
-        self.rgb, self.depth, self.normal, self.K = [], [], [], []
-        for clip in clips:
-            path = clip["path"]
-            try:
-                with np.load(path) as data:
-                    rgb, depth, normal, k = data["rgb"], data["depth"], data["normal"], data["K"]
-            except (OSError, KeyError, ValueError) as exc:
-                raise SlamPriorError(f"{path}: cannot read training clip ({exc}); rewrite the shards") from exc
-            self.rgb.append(rgb)
-            self.depth.append(np.where(depth < 65000.0, depth, 0.0).astype(np.float16))
-            self.normal.append(np.round(normal.astype(np.float32) * 127.0).astype(np.int8))
-            self.K.append(k)
+        # decompression releases the GIL: read the clips on all cores
+        with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+            decoded = list(pool.map(self._read, [clip["path"] for clip in clips]))
+        self.rgb, self.depth, self.normal, self.K = (list(arrays) for arrays in zip(*decoded, strict=True))
+
+    @staticmethod
+    def _read(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        try:
+            with np.load(path) as data:
+                rgb, depth, normal, k = data["rgb"], data["depth"], data["normal"], data["K"]
+        except (OSError, KeyError, ValueError) as exc:
+            raise SlamPriorError(f"{path}: cannot read training clip ({exc}); rewrite the shards") from exc
+        depth = np.where(depth < 65000.0, depth, 0.0).astype(np.float16)
+        return rgb, depth, np.round(normal.astype(np.float32) * 127.0).astype(np.int8), k
 
     def frame(self, c: int, f: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(rgb uint8, depth float32 metres, unit normals float32, K 3×3) of frame f of clip c."""

@@ -203,8 +203,11 @@ class Trainer:
         self.model.to(self.device)
         self.optimizer.load_state_dict(state["optimizer"])
         self.schedule.load_state_dict(state["schedule"])
-        for group in self.optimizer.param_groups:  # the schedule of these settings (--steps may have grown)
-            group["lr"] = group["initial_lr"] * learning_rate_factor(state["step"], self.settings)
+        # the schedule of these settings: --steps may have grown, --lr may have been lowered after a divergence
+        self.schedule.base_lrs = [self.settings.lr] * len(self.optimizer.param_groups)
+        for group in self.optimizer.param_groups:
+            group["initial_lr"] = self.settings.lr
+            group["lr"] = self.settings.lr * learning_rate_factor(state["step"], self.settings)
         self.step, self.epoch, self.history = state["step"], state["epoch"] + 1, state["history"]
         self.generator.set_state(state["generator"])
         log.info("resumed from %s at step %d", self.state_path, self.step)

@@ -1,5 +1,7 @@
 """Depth priors for the SLAM: none, ground truth, ground truth spoiled like a learned prior, or a network.
 
+They live beside the pipeline, not in slam_prior.slam: the SLAM knows only `DepthPrediction`.
+
 A prior is a callable `Frame -> DepthPrediction | None`. `noisy-gt` stands in for a learned prior:
 per frame a log-normal scale error, a smooth spatially correlated relative error, holes and a few gross
 outliers, all seeded by (seed, frame index) so a run is reproducible.
@@ -66,8 +68,9 @@ class NoisyGroundTruthPrior:
         return DepthPrediction(depth=noisy.astype(np.float32))
 
 
-def make_prior(name: str, seed: int = 0, device: str = "cpu") -> Prior | None:
-    """`none` -> None; `gt`; `noisy-gt`; otherwise a DepthPrior checkpoint path or shipped model name."""
+def make_prior(name: str, seed: int = 0, device: str = "cpu", precision: str = "auto") -> Prior | None:
+    """`none` -> None; `gt`; `noisy-gt`; otherwise a DepthPrior checkpoint path or shipped model name
+    (run at `precision`: auto, bf16 or fp32)."""
     if name == "none":
         return None
     if name == "gt":
@@ -78,5 +81,5 @@ def make_prior(name: str, seed: int = 0, device: str = "cpu") -> Prior | None:
         from slam_prior.prior import DepthPrior
     except ImportError as exc:
         raise SlamPriorError(f"prior {name!r}: the depth network is not available ({exc})") from None
-    model = DepthPrior.load(name, device=device)
+    model = DepthPrior.load(name, device=device, precision=precision)
     return lambda frame: model.infer(frame.rgb, frame.intrinsics)

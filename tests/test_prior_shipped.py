@@ -1,0 +1,54 @@
+"""The shipped `tiny-synth` prior: it loads by name, and on a synthetic scene it never saw (seed, camera)
+it predicts finite metric depth close to the truth, normals facing the camera, and a confidence that
+ranks its own errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from prior_support import one_torch_thread  # noqa: F401
+
+from slam_prior.evaluation.depth import depth_metrics
+from slam_prior.prior import DepthPrior
+from slam_prior.prior.depth_prior import ASSETS, PRETRAINED
+from slam_prior.synthetic import make_sequence
+
+
+@pytest.fixture(scope="module")
+def prior() -> DepthPrior:
+    return DepthPrior.from_pretrained("tiny-synth")
+
+
+@pytest.fixture(scope="module")
+def frames():
+    driving = make_sequence("driving", frames=1, seed=9101, width=640, height=192, fx=600.0)
+    indoor = make_sequence("indoor", frames=1, seed=9102, width=512, height=384, fx=420.0)
+    return [driving[0], indoor[0]]
+
+
+def test_the_shipped_file_is_small_and_named():
+    path = ASSETS / PRETRAINED["tiny-synth"]
+    assert path.is_file() and path.stat().st_size < 30 * 2**20
+
+
+def test_metric_depth_on_unseen_synthetic_scenes(prior, frames):
+    for frame in frames:
+        pred = prior.infer(frame.rgb, frame.intrinsics)
+        assert pred.depth.shape == frame.gt_depth.shape and np.isfinite(pred.depth).all()
+        valid = frame.gt_depth > 0
+        metrics = depth_metrics(pred.depth, frame.gt_depth, mask=valid)
+        assert metrics.abs_rel < 0.25 and metrics.delta1 > 0.7, (frame.source, metrics)
+        median_ratio = np.median(pred.depth[valid]) / np.median(frame.gt_depth[valid])
+        assert 0.8 < median_ratio < 1.25
+        rays = frame.intrinsics.rays()
+        assert (np.einsum("hwc,hwc->hw", pred.normal, rays) <= 1e-6).all()
+
+
+def test_confidence_is_higher_where_the_depth_is_better(prior, frames):
+    pred = prior.infer(frames[0].rgb, frames[0].intrinsics)
+    gt = frames[0].gt_depth
+    valid = gt > 0
+    error = np.abs(pred.depth - gt)[valid] / gt[valid]
+    confidence = pred.confidence[valid]
+    confident = confidence >= np.median(confidence)
+    assert np.median(error[confident]) < np.median(error[~confident])
