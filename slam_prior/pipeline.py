@@ -195,6 +195,28 @@ class PipelineOptions:
     progress: bool = True
 
 
+def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None, out: Path,
+              viz: Visualizer):
+    """Fuse, extract and write the keyframe map; return its mesh, or None (with a warning) when there is
+    nothing to fuse or Open3D fails: the trajectory and the metrics do not depend on the map."""
+    if len(summary.result.keyframe_indices) == 0:
+        logger.warning("map: the run kept no keyframe; no map written")
+        return None
+    try:
+        tsdf = keyframe_map(summary, frames, voxel_size)
+        mesh = tsdf.extract_mesh()
+        if len(mesh.vertices) == 0:
+            logger.warning("map: no surface was fused (no valid keyframe depth in range); no map written")
+            return None
+        write_mesh(out / "map_mesh.ply", mesh)
+        write_point_cloud(out / "map_points.ply", tsdf.extract_point_cloud())
+    except RuntimeError as exc:  # Open3D reports its failures as RuntimeError
+        logger.warning("map: Open3D failed (%s); no map written, the trajectory and metrics are", exc)
+        return None
+    viz.log_mesh(mesh)
+    return mesh
+
+
 def speed_summary(summary: RunSummary) -> dict:
     """Frames, keyframes and rates of a run: tracking alone, the depth prior, the final BA and overall
     (frames / (tracking + prior + final BA) seconds), frames/s and seconds."""
@@ -224,13 +246,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
                            extra_settings={"map": options.map, "voxel_size": options.voxel_size,
                                            **(extra_settings or {})})
         viz.log_trajectory("estimate", summary.trajectory)
-        mesh = None
-        if options.map:
-            tsdf = keyframe_map(summary, frames, options.voxel_size)
-            mesh = tsdf.extract_mesh()
-            write_mesh(out / "map_mesh.ply", mesh)
-            write_point_cloud(out / "map_points.ply", tsdf.extract_point_cloud())
-            viz.log_mesh(mesh)
+        mesh = write_map(summary, frames, options.voxel_size, out, viz) if options.map else None
         metrics = None
         if summary.ground_truth is not None and len(summary.trajectory) >= 2:
             viz.log_trajectory("ground_truth", summary.ground_truth)

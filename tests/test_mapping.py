@@ -136,3 +136,19 @@ def test_reconstruction_against_a_mesh_uses_surface_distances_and_crops_the_trut
     assert result.precision == 1.0
     # only the 1 m² under the estimate (plus the margin) counts for completeness, not the 10⁴ m² floor
     assert result.recall > 0.9 and result.completeness < 0.05
+
+
+def test_block_budget_stops_fusion_instead_of_growing_without_bound():
+    depths = [sphere_depth(T) for T in POSES]
+    unbounded = TSDFMap(voxel_size=0.05)
+    for depth, T in zip(depths, POSES, strict=True):
+        unbounded.integrate(depth, None, K, T)
+    first = TSDFMap(voxel_size=0.05)
+    first.integrate(depths[0], None, K, POSES[0])
+    budget = first.block_count + 1  # room for the first view and hardly anything more
+    assert unbounded.block_count > budget
+    bounded = TSDFMap(voxel_size=0.05, max_blocks=budget)
+    for depth, T in zip(depths, POSES, strict=True):
+        bounded.integrate(depth, None, K, T)
+    assert bounded.block_count <= budget and bounded.n_integrated >= 1 and bounded.n_over_budget >= 1
+    assert bounded.n_integrated + bounded.n_over_budget == len(POSES)

@@ -80,3 +80,23 @@ def test_interrupted_run_keeps_what_it_tracked(sequence_dir, tmp_path):
     assert len(read_kitti(out / "trajectory_kitti.txt")) == 6
     assert yaml.safe_load((out / "config.yaml").read_text())["interrupted"] is True
     assert json.loads((out / "metrics.json").read_text())["trajectory"]["n_poses"] == 6
+
+
+@pytest.mark.parametrize("failure", ["open3d", "empty"])
+def test_a_failing_or_empty_map_stage_still_writes_trajectory_and_metrics(sequence_dir, tmp_path, monkeypatch,
+                                                                           failure):
+    import slam_prior.pipeline as pipeline
+    from slam_prior.mapping.tsdf import TSDFMap
+
+    def broken(*args, **kwargs):
+        if failure == "open3d":
+            raise RuntimeError("[Open3D Error] No block is touched in TSDF volume")
+        return TSDFMap(voxel_size=0.1)  # nothing fused
+
+    monkeypatch.setattr(pipeline, "keyframe_map", broken)
+    out = tmp_path / "run"
+    result = run_pipeline(open_dataset(sequence_dir, kind="kitti"), options(), out)
+    assert result.mesh is None and not (out / "map_mesh.ply").exists()
+    assert len(read_kitti(out / "trajectory_kitti.txt")) == N_FRAMES
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert "reconstruction" not in metrics and metrics["speed"]["frames"] == N_FRAMES

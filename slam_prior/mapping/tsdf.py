@@ -21,11 +21,14 @@ class TSDFMap:
 
     voxel_size: metres; trunc_voxels: truncation distance in voxels; depth_max: depths beyond this
     (metres) are not fused; block_count: initial capacity in blocks of block_resolution³ voxels
-    (the hash map grows as needed).
+    (the hash map grows as needed); max_blocks: the budget of blocks (20 floats a voxel: 16³-voxel
+    blocks take 80 KiB each, the default 30,000 about 2.4 GiB) — a depth map that would take the map past
+    it is not fused, so a long run cannot exhaust memory in the map.
     """
 
     def __init__(self, voxel_size: float = 0.1, trunc_voxels: float = 4.0, depth_max: float = 40.0,
-                 block_resolution: int = 16, block_count: int = 1000, device: str = "CPU:0"):
+                 block_resolution: int = 16, block_count: int = 1000, device: str = "CPU:0",
+                 max_blocks: int = 30_000):
         if not (np.isfinite(voxel_size) and voxel_size > 0):
             raise SlamPriorError(f"TSDF voxel size must be a positive number of metres, got {voxel_size}")
         if not depth_max > 0:
@@ -43,7 +46,14 @@ class TSDFMap:
             block_count=block_count,
             device=self.device,
         )
+        self.max_blocks = int(max_blocks)
         self.n_integrated = 0
+        self.n_over_budget = 0
+
+    @property
+    def block_count(self) -> int:
+        """Blocks allocated so far."""
+        return int(self.grid.hashmap().size())
 
     def _camera(self, intrinsics: Pinhole, T_wc: np.ndarray) -> tuple[o3c.Tensor, o3c.Tensor]:
         T_wc = np.asarray(T_wc, dtype=np.float64)
@@ -77,6 +87,12 @@ class TSDFMap:
         blocks = self.grid.compute_unique_block_coordinates(
             depth_image, intrinsic, extrinsic, 1.0, self.depth_max, self.trunc_voxels
         )
+        if self.block_count + len(blocks) > self.max_blocks:  # an upper bound: some blocks exist already
+            if self.n_over_budget == 0:
+                log.warning("TSDF: the block budget (%d) is reached; further depth maps are not fused "
+                            "(raise max_blocks or the voxel size)", self.max_blocks)
+            self.n_over_budget += 1
+            return
         self.grid.integrate(blocks, depth_image, color_image, intrinsic, extrinsic, 1.0, self.depth_max,
                             self.trunc_voxels)
         self.n_integrated += 1
