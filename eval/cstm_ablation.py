@@ -48,7 +48,7 @@ def train_all(train_dir: Path, work: Path, steps: int) -> None:
             continue
         command = [sys.executable, "-m", "slam_prior.cli", "train", "--config", "tiny", "--shards", str(train_dir),
                    "--out", str(out), "--steps", str(steps), "--batch-size", "4", "--crop", "112", "168",
-                   "--cstm", mode, "--lr", "6e-4", "--warmup", "100", "--val-clips", "4", "--val-every",
+                   "--cstm", mode, "--lr", "3e-4", "--warmup", "100", "--val-clips", "4", "--val-every",
                    str(steps), "--save-every", "200", "--log-every", "50", "--seed", "0"]
         env = dict(os.environ, OMP_NUM_THREADS="1")
         log = open(work / f"train_{mode}.log", "w")  # noqa: SIM115 (kept open while the process runs)

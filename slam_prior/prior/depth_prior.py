@@ -26,7 +26,7 @@ log = logging.getLogger(__name__)
 
 MAX_METRIC_DEPTH = 300.0  # metres; the official recipe clamps metric depth to [0, 300]
 ASSETS = Path(__file__).resolve().parents[1] / "assets" / "models"
-PRETRAINED: dict[str, str] = {}  # shipped name → file in slam_prior/assets/models (none shipped yet)
+PRETRAINED: dict[str, str] = {"tiny-synth": "tiny_synth.pth"}  # shipped name → file in slam_prior/assets/models
 
 
 class DepthPrior:
