@@ -79,6 +79,11 @@ def bench(name: str, image: np.ndarray, warmup: int, runs: int, precision: str, 
     }
 
 
+def deviation_cell(deviation: tuple[float, float]) -> str:
+    median, p99 = deviation
+    return "–" if np.isnan(median) else f"{100 * median:.2f} % / {100 * p99:.2f} %"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, nargs="+", default=[2], help="intra-op thread counts to try")
@@ -115,10 +120,9 @@ def main() -> int:
     for r in rows:
         lines.append(
             f"| {r['name']} | {r['precision']} | {r['threads']} | {r['input']} | {r['params']:.1f} | "
-            f"{r['network_ms']:.0f} | {1000 / r['network_ms']:.1f} | {r['infer_ms']:.0f} | {1000 / r['infer_ms']:.1f} | "
-            f"{r['network_cpu_ms']:.0f} | {r['infer_cpu_ms']:.0f} | {r['rss_peak']:.0f} | "
-            + ("–" if np.isnan(r["deviation"][0]) else f"{100 * r['deviation'][0]:.2f} % / {100 * r['deviation'][1]:.2f} %")
-            + " |"
+            f"{r['network_ms']:.0f} | {1000 / r['network_ms']:.1f} | {r['infer_ms']:.0f} | "
+            f"{1000 / r['infer_ms']:.1f} | {r['network_cpu_ms']:.0f} | {r['infer_cpu_ms']:.0f} | {r['rss_peak']:.0f} | "
+            + deviation_cell(r["deviation"]) + " |"
         )
     lines += ["", "CPU ms is the process CPU time per call summed over threads: with one thread it is what the "
               "call takes on an otherwise idle core, a figure that other jobs on the machine disturb less.",

@@ -30,8 +30,8 @@ from slam_prior.evaluation.trajectory import alignment_for_prior
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import write_kitti, write_tum
 from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_cloud
-from slam_prior.slam import SlamConfig, SlamResult, SlamSystem
 from slam_prior.priors import Prior, make_prior
+from slam_prior.slam import SlamConfig, SlamResult, SlamSystem
 from slam_prior.types import Frame, Trajectory
 from slam_prior.viz import NullVisualizer, Visualizer, make_visualizer
 

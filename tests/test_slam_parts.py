@@ -7,12 +7,12 @@ from slam_scene import CAMERA, Street, drive, frames, pose
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.geometry import lie
+from slam_prior.priors import NoisyGroundTruthPrior, ground_truth_prior, make_prior
 from slam_prior.slam.ba import BAOptions, dense_ba
 from slam_prior.slam.correspondence import DisFlow
 from slam_prior.slam.filler import interpolate
 from slam_prior.slam.graph import FactorGraph, proximity_pairs, temporal_pairs
 from slam_prior.slam.keyframes import KeyframeBuffer
-from slam_prior.priors import NoisyGroundTruthPrior, ground_truth_prior, make_prior
 from slam_prior.types import Frame
 
 

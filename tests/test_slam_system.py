@@ -7,8 +7,8 @@ import pytest
 from slam_scene import CAMERA, ExactMatches, Street, drive, frames, pose
 
 from slam_prior.errors import SlamPriorError
-from slam_prior.slam import SlamConfig, SlamSystem
 from slam_prior.priors import ground_truth_prior
+from slam_prior.slam import SlamConfig, SlamSystem
 from slam_prior.types import DepthPrediction, Frame
 
 SMALL = CAMERA.resize(320, 96)

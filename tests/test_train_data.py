@@ -9,8 +9,8 @@ import torch
 from slam_prior.camera import Pinhole
 from slam_prior.errors import SlamPriorError
 from slam_prior.geometry.depth_to_normal import depth_to_normal
-from slam_prior.prior.recipe import MEAN_RGB
 from slam_prior.io.shard_format import FORMAT
+from slam_prior.prior.recipe import MEAN_RGB
 from slam_prior.train.data import Augmentation, ShardDataset, canonical_sample, read_index, split_clips
 
 CAM = Pinhole(300.0, 300.0, 79.5, 59.5, 160, 120)

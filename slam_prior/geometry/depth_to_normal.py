@@ -69,8 +69,9 @@ def depth_to_normal(depth: torch.Tensor, intrinsics, window: int = 3) -> tuple[t
     cxx, cxy, cxz = (x * x).sum(1), (x * y).sum(1), (x * z).sum(1)
     cyy, cyz, czz = (y * y).sum(1), (y * z).sum(1), (z * z).sum(1)
     raw = _adjugate_times((cxx, cxy, cxz, cyy, cyz, czz), -mean)
-    length = raw.square().sum(dim=1, keepdim=True).clamp_min(torch.finfo(raw.dtype).tiny).sqrt()  # finite gradient at 0
-    scale = (cxx + cyy + czz)[:, None] ** 2 * mean.square().sum(dim=1, keepdim=True).clamp_min(torch.finfo(raw.dtype).tiny).sqrt()
+    tiny = torch.finfo(raw.dtype).tiny  # clamped before the square roots: finite gradients at 0
+    length = raw.square().sum(dim=1, keepdim=True).clamp_min(tiny).sqrt()
+    scale = (cxx + cyy + czz)[:, None] ** 2 * mean.square().sum(dim=1, keepdim=True).clamp_min(tiny).sqrt()
     whole_window = F.max_pool2d((~ok).to(depth.dtype), window, stride=1, padding=pad) < 0.5
     inside = torch.zeros_like(ok)
     inside[..., pad : h - pad, pad : w - pad] = True  # the window lies in the image

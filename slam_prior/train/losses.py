@@ -89,7 +89,8 @@ def _median_mad_normalise(values: torch.Tensor, mask: torch.Tensor) -> torch.Ten
     return centred / (mad + EPS)
 
 
-def box_samples(boxes: torch.Tensor, width: int, samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
+def box_samples(boxes: torch.Tensor, width: int, samples: int,
+                generator: torch.Generator | None = None) -> torch.Tensor:
     """B×M×K flat pixel indices drawn uniformly (with replacement) inside each box of B×M×4 boxes."""
     top, left, bh, bw = boxes.unbind(-1)
     shape = (*boxes.shape[:2], samples)
