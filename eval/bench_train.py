@@ -85,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", action="store_true", help="(worker) also profile one step")
     parser.add_argument("--out", type=Path, default=Path("eval/results/train_throughput.md"))
     args = parser.parse_args(argv)
+    args.shards = str(Path(args.shards).resolve())  # the variants run in their own checkouts
     if args.mode == "worker":
         worker(args)
         return 0

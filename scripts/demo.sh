@@ -2,7 +2,8 @@
 # Set up if needed, then run the whole pipeline on the built-in default: a synthetic driving sequence with
 # exact ground truth (rendered on first use into runs/demo/data), tracked with the shipped learned depth
 # prior `tiny-synth`, mapped into a TSDF and scored against the ground truth; beside it the same drive
-# tracked monocular (`--prior none`, Sim3-aligned before scoring), and both printed side by side.
+# tracked monocular (`--prior none`, Sim3-aligned before scoring) and with the ground-truth depth as the
+# prior (what a perfect prior gives), all three printed side by side.
 # Extra arguments go to the `tiny-synth` run of `slam-prior run`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,15 +12,18 @@ SP=.venv/bin/slam-prior
 DATA=runs/demo/data
 OUT=runs/demo/run
 MONO=runs/demo/run_monocular
+GT=runs/demo/run_gt_depth
 if [ ! -f "$DATA/poses/00.txt" ]; then
     "$SP" synth --scene driving --frames 150 --seed 0 --out "$DATA"
 fi
 "$SP" run "$DATA/sequences/00" --prior none --no-map --out "$MONO"
+"$SP" run "$DATA/sequences/00" --prior gt --no-map --out "$GT"
 "$SP" run "$DATA/sequences/00" --prior tiny-synth --out "$OUT" --viewer "rerun:$OUT/view.rrd" "$@"
 .venv/bin/python -c "
 import json, sys
 from slam_prior.evaluation.report import run_comparison
-runs = {'monocular (Sim3-aligned)': '$MONO', 'tiny-synth prior (metric)': '$OUT'}
+runs = {'monocular (Sim3-aligned)': '$MONO', 'tiny-synth prior (metric)': '$OUT',
+        'ground-truth depth (metric)': '$GT'}
 print(run_comparison({name: json.load(open(f'{path}/metrics.json')) for name, path in runs.items()}))
 "
 echo "outputs in $OUT: trajectory_kitti.txt, trajectory_tum.txt, map_mesh.ply, metrics.json, plots/;"

@@ -102,13 +102,13 @@ def markdown_header(title: str, command: str) -> str:
 
 def run_comparison(runs: dict[str, dict]) -> str:
     """A terminal table of runs side by side: name → metrics.json contents (trajectory and speed)."""
-    header = f"{'run':<24} {'align':>6} {'t_rel %':>8} {'r_rel °/100m':>12} {'ATE m':>7} {'scale':>6} {'frames/s':>9}"
+    header = f"{'run':<28} {'align':>6} {'t_rel %':>8} {'r_rel °/100m':>12} {'ATE m':>7} {'scale':>6} {'frames/s':>9}"
     lines = [header, "-" * len(header)]
     for name, metrics in runs.items():
         t, speed = metrics["trajectory"], metrics.get("speed", {})
         cells = [t["align"], _number(t["t_rel"], 8, 2), _number(t["r_rel"], 12, 2), _number(t["ate_rmse"], 7, 3),
                  _number(t["scale"], 6, 3), _number(speed.get("overall_fps"), 9, 1)]
-        lines.append(f"{name:<24} {cells[0]:>6} " + " ".join(cells[1:]))
+        lines.append(f"{name:<28} {cells[0]:>6} " + " ".join(cells[1:]))
     return "\n".join(lines)
 
 
