@@ -211,7 +211,7 @@ def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | 
         write_mesh(out / "map_mesh.ply", mesh)
         write_point_cloud(out / "map_points.ply", tsdf.extract_point_cloud())
     except RuntimeError as exc:  # Open3D reports its failures as RuntimeError
-        logger.warning("map: Open3D failed (%s); no map written, the trajectory and metrics are", exc)
+        logger.warning("map: Open3D failed (%s); no map written (the trajectory and metrics are)", exc)
         return None
     viz.log_mesh(mesh)
     return mesh

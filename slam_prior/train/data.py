@@ -179,11 +179,9 @@ class ClipStore:
         return rgb, depth, np.round(normal.astype(np.float32) * 127.0).astype(np.int8), k
 
     def frame(self, c: int, f: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(rgb uint8, depth float32 metres, unit normals float32, K 3×3) of frame f of clip c."""
-        normal = self.normal[c][f].astype(np.float32)
-        length = np.linalg.norm(normal, axis=-1, keepdims=True)
-        normal = np.where(length > 0, normal / np.maximum(length, 1e-6), 0.0).astype(np.float32)
-        return self.rgb[c][f], self.depth[c][f].astype(np.float32), normal, self.K[c]
+        """(rgb uint8, depth float32 metres, normals float32 of length 1 ± 1 % (int8 quantisation; the
+        dataset renormalises them on the crop), K 3×3) of frame f of clip c."""
+        return self.rgb[c][f], self.depth[c][f].astype(np.float32), self.normal[c][f] / np.float32(127.0), self.K[c]
 
 
 class ShardDataset(Dataset):
@@ -229,9 +227,11 @@ class ShardDataset(Dataset):
         sample = canonical_sample(rgb, depth, normal, cam, self.crop, self.mode, self.canonical_focal,
                                   self.augmentation or Augmentation.none(), rng, self.input_size)
         out = {k: torch.from_numpy(v) for k, v in sample.items()}
+        length = out["normal"].norm(dim=0, keepdim=True)
+        out["normal"] = torch.where(length > 0, out["normal"] / length.clamp_min(1e-6), 0.0)  # unit again
         low, high = self.depth_range
         out["depth_mask"] = (out["depth"] > low) & (out["depth"] < high)
-        out["normal_mask"] = out["depth_mask"] & (out["normal"].norm(dim=0, keepdim=True) > 0.5)
+        out["normal_mask"] = out["depth_mask"] & (length > 0.5)
         if not self.normal_labels[c]:
             out["normal_mask"] &= False
         return out
