@@ -23,8 +23,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
-
 MODES = ("none", "image", "label")
 FOCAL_BAND = (400.0, 1100.0)  # pixels
 
@@ -61,25 +59,14 @@ def train_all(train_dir: Path, work: Path, steps: int) -> None:
 def evaluate(run: Path, test_clips: list[dict], mode: str) -> dict:
     import torch
 
-    from slam_prior.evaluation.depth import depth_metrics
     from slam_prior.prior.checkpoint import load_checkpoint
     from slam_prior.train.data import ShardDataset
+    from slam_prior.train.trainer import depth_accuracy
 
     model, metadata = load_checkpoint(run / "model.pth", expected="tiny")
-    model.eval()
     data = ShardDataset(test_clips, (112, 168), mode=mode, canonical_focal=metadata["canonical_focal"],
                         input_size=model.config.input_size)
-    abs_rel, delta1 = [], []
-    with torch.inference_mode():
-        for i in range(len(data)):
-            item = data[i]
-            pred = model(item["image"][None], all_iterations=False)["depth"][0, 0].numpy()
-            m = item["depth_mask"][0].numpy()
-            if m.any():
-                metrics = depth_metrics(pred, item["depth"][0].numpy(), mask=m)
-                abs_rel.append(metrics.abs_rel)
-                delta1.append(metrics.delta1)
-    return {"abs_rel": float(np.mean(abs_rel)), "delta1": float(np.mean(delta1)), "images": len(abs_rel)}
+    return depth_accuracy(model, data, torch.device("cpu"), batch_size=1, precision="fp32")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -143,6 +143,25 @@ def choose_device(name: str, ranks: Distributed) -> torch.device:
     return resolve_device(name)
 
 
+@torch.no_grad()
+def depth_accuracy(model: torch.nn.Module, data: ShardDataset, device: torch.device, batch_size: int = 4,
+                   precision: str = "auto") -> dict[str, float]:
+    """Mean AbsRel and δ1 of the model's final depth over the frames of `data` that have valid labels
+    (canonical depths: both metrics are scale-equivariant, so they equal the metric ones)."""
+    model.eval()
+    abs_rel, delta1 = [], []
+    for batch in DataLoader(data, batch_size, shuffle=False):
+        with autocast(device, precision):
+            pred = model(batch["image"].to(device), all_iterations=False)["depth"].float().cpu()
+        for p, g, m in zip(pred[:, 0].numpy(), batch["depth"][:, 0].numpy(), batch["depth_mask"][:, 0].numpy(),
+                           strict=True):
+            if m.any():
+                metrics = depth_metrics(p, g, mask=m)
+                abs_rel.append(metrics.abs_rel)
+                delta1.append(metrics.delta1)
+    return {"abs_rel": float(np.mean(abs_rel)), "delta1": float(np.mean(delta1))}
+
+
 class Trainer:
     """Build data, model and optimiser from TrainSettings; `run()` trains to `settings.steps`.
 
@@ -271,22 +290,10 @@ class Trainer:
         self.step += 1
         return {"loss": float(total.detach()), **terms, "lr": lr}
 
-    @torch.no_grad()
     def validate(self) -> dict[str, float]:
         """Mean AbsRel and δ1 of the final depth over the held-out frames (no augmentation)."""
-        self.model.eval()
-        abs_rel, delta1 = [], []
-        loader = DataLoader(self.val_data, self.settings.batch_size, shuffle=False)
-        for batch in loader:
-            with autocast(self.device, self.settings.precision):
-                pred = self.model(batch["image"].to(self.device), all_iterations=False)["depth"].float().cpu()
-            for p, g, m in zip(pred[:, 0].numpy(), batch["depth"][:, 0].numpy(), batch["depth_mask"][:, 0].numpy(),
-                               strict=True):
-                if m.any():
-                    metrics = depth_metrics(p, g, mask=m)
-                    abs_rel.append(metrics.abs_rel)
-                    delta1.append(metrics.delta1)
-        return {"abs_rel": float(np.mean(abs_rel)), "delta1": float(np.mean(delta1))}
+        return depth_accuracy(self.model, self.val_data, self.device, self.settings.batch_size,
+                              self.settings.precision)
 
     def run(self) -> dict:
         """Train until `settings.steps` (or `settings.time_limit`); return the last logged record."""
