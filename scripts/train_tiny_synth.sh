@@ -11,5 +11,5 @@ bash scripts/setup.sh
 PY=.venv/bin/python
 $PY -m slam_prior.cli synth --clips 1200 --clip-frames 4 --seed 1 --out "$WORK/shards"
 $PY -m slam_prior.cli train --config tiny --shards "$WORK/shards" --out "$WORK/run" --steps "$STEPS" \
-  --batch-size 4 --crop 168 280 --cstm label --lr 3e-4 --warmup 200 --val-clips 8 --val-every 500 \
+  --batch-size 4 --crop 168 280 --cstm label --lr 6e-4 --warmup 200 --val-clips 8 --val-every 250 \
   --log-every 20 --save-every 200 --workers 1 --seed 0

@@ -50,9 +50,17 @@ class RunSummary:
     tracking_fps: float  # SlamSystem.track only (depth prior excluded)
     prior_seconds: float
     terminate_seconds: float
-    ground_truth: Trajectory | None = None  # camera-to-first-camera, when every frame has gt_pose
+    ground_truth: Trajectory | None = None  # of the frames with a gt_pose (at least 2), relative to the first
+    # of them; loaders pair ground truth with frames by timestamp, so it may cover only some frames
     positions: dict[int, int] = dataclasses.field(default_factory=dict)  # Frame.index -> position in frames
     interrupted: bool = False
+    gt_frames: np.ndarray | None = None  # positions in `trajectory` of the ground truth's poses
+
+    def estimate_at_ground_truth(self) -> Trajectory:
+        """The estimate at the frames with ground truth, relative to the first of them (the ground truth's
+        frame): all frames when every frame has ground truth."""
+        keep = self.gt_frames
+        return Trajectory(self.trajectory.timestamps[keep], self.trajectory.poses[keep]).relative_to_first()
 
 
 def config_dict(config: SlamConfig) -> dict:
@@ -125,8 +133,12 @@ def run_slam(
     result = system.terminate()
     trajectory = result.trajectory.relative_to_first()
     ground_truth = None
-    if gt_poses and all(pose is not None for pose in gt_poses):
-        ground_truth = Trajectory(trajectory.timestamps.copy(), np.stack(gt_poses)).relative_to_first()
+    gt_frames = np.flatnonzero([pose is not None for pose in gt_poses])
+    if len(gt_frames) >= 2:
+        ground_truth = Trajectory(trajectory.timestamps[gt_frames],
+                                  np.stack([gt_poses[i] for i in gt_frames])).relative_to_first()
+        if len(gt_frames) < len(gt_poses):
+            logger.info("ground truth at %d of %d frames: the evaluation uses those", len(gt_frames), len(gt_poses))
     fps = len(positions) / max(result.stats["track_seconds"], 1e-9)
     logger.info("%d frames, %d keyframes, tracking %.1f frames/s (depth prior excluded), final BA %.1f s",
                 len(positions), len(result.keyframe_indices), fps, result.stats["terminate_seconds"])
@@ -137,7 +149,7 @@ def run_slam(
         settings.update(extra_settings or {})
         out = write_run(out_dir, trajectory, settings)
     return RunSummary(out, result, trajectory, fps, prior_seconds, result.stats["terminate_seconds"],
-                      ground_truth, positions, interrupted)
+                      ground_truth, positions, interrupted, gt_frames)
 
 
 def keyframe_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None = None) -> TSDFMap:
@@ -155,7 +167,7 @@ def evaluate_run(summary: RunSummary, alignment: str, mesh=None, gt_mesh_path: P
     """Trajectory metrics against the ground truth after `alignment` (see `alignment_for_prior`) and, with a
     ground-truth mesh, reconstruction metrics of the aligned map."""
     gt = summary.ground_truth
-    odometry = evaluate_odometry(gt, summary.trajectory, alignment)
+    odometry = evaluate_odometry(gt, summary.estimate_at_ground_truth(), alignment)
     metrics = {"trajectory": odometry_summary(odometry)}
     if plot_dir is not None:
         plot_top_view(gt, odometry.est_aligned, plot_dir / "top_view.png", title="estimate vs ground truth")
@@ -163,9 +175,11 @@ def evaluate_run(summary: RunSummary, alignment: str, mesh=None, gt_mesh_path: P
             plot_segment_errors(odometry.kitti, plot_dir / "segment_errors.png")
     if mesh is not None and gt_mesh_path is not None and len(mesh.vertices):
         a = odometry.alignment
+        # the mesh is in the first camera's frame, the alignment in that of the first frame with ground truth
+        to_first_gt = np.linalg.inv(summary.trajectory.poses[summary.gt_frames[0]])
+        vertices = np.asarray(mesh.vertices) @ to_first_gt[:3, :3].T + to_first_gt[:3, 3]
         aligned = o3d.geometry.TriangleMesh(mesh)
-        aligned.vertices = o3d.utility.Vector3dVector(
-            a.scale * np.asarray(mesh.vertices) @ a.rotation.T + a.translation)
+        aligned.vertices = o3d.utility.Vector3dVector(a.scale * vertices @ a.rotation.T + a.translation)
         truth = o3d.io.read_triangle_mesh(str(gt_mesh_path))
         threshold = RECONSTRUCTION_THRESHOLD_VOXELS * mesh_resolution(aligned)
         metrics["reconstruction"] = reconstruction_metrics(aligned, truth, threshold=threshold,
@@ -204,6 +218,8 @@ def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | 
         return None
     try:
         tsdf = keyframe_map(summary, frames, voxel_size)
+        logger.info("map: mesh from %d blocks of %.3f m voxels (%d keyframes fused, %d over the block budget)",
+                    tsdf.block_count, tsdf.voxel_size, tsdf.n_integrated, tsdf.n_over_budget)
         mesh = tsdf.extract_mesh()
         if len(mesh.vertices) == 0:
             logger.warning("map: no surface was fused (no valid keyframe depth in range); no map written")
@@ -248,7 +264,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
         viz.log_trajectory("estimate", summary.trajectory)
         mesh = write_map(summary, frames, options.voxel_size, out, viz) if options.map else None
         metrics = None
-        if summary.ground_truth is not None and len(summary.trajectory) >= 2:
+        if summary.ground_truth is not None:
             viz.log_trajectory("ground_truth", summary.ground_truth)
             metrics = evaluate_run(summary, alignment_for_prior(options.prior), mesh=mesh,
                                    gt_mesh_path=getattr(frames, "gt_mesh_path", None), plot_dir=out / "plots")

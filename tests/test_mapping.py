@@ -118,8 +118,10 @@ def test_fuse_keyframes_with_default_scale():
     depths = np.stack([sphere_depth(T) for T in POSES[::2]])
     poses = np.stack(POSES[::2])
     voxel, depth_max = default_map_scale(depths)
-    assert voxel == pytest.approx(np.clip(np.median(depths[depths > 0]) / 100, 0.01, 0.5))
-    assert depth_max == pytest.approx(np.percentile(depths[depths > 0], 95))
+    sample = depths[:, ::4, ::4]  # the scale comes from every 4th row and column
+    assert voxel == pytest.approx(np.clip(np.median(sample[sample > 0]) / 100, 0.01, 0.5))
+    assert depth_max == pytest.approx(np.percentile(sample[sample > 0], 95))
+    assert voxel == pytest.approx(np.clip(np.median(depths[depths > 0]) / 100, 0.01, 0.5), rel=0.02)
     small = np.full((12, 16, 3), 90, np.uint8)  # rgb of another size is resized to the depth maps
     tsdf = fuse_keyframes(depths, poses, K, lambda k: small, depth_max=8.0)
     assert tsdf.n_integrated == len(poses)

@@ -100,3 +100,34 @@ def test_a_failing_or_empty_map_stage_still_writes_trajectory_and_metrics(sequen
     assert len(read_kitti(out / "trajectory_kitti.txt")) == N_FRAMES
     metrics = json.loads((out / "metrics.json").read_text())
     assert "reconstruction" not in metrics and metrics["speed"]["frames"] == N_FRAMES
+
+
+class GroundTruthAt:
+    """The frames of a sequence with the ground-truth pose kept only at `keep` (as a loader that pairs
+    ground truth with frames by timestamp leaves it)."""
+
+    def __init__(self, frames, keep):
+        self.frames, self.keep = frames, set(keep)
+
+    def __len__(self):
+        return len(self.frames)
+
+    def __getitem__(self, i):
+        frame = self.frames[i]
+        if i not in self.keep:
+            frame.gt_pose = None
+        return frame
+
+
+def test_ground_truth_at_some_frames_is_evaluated_at_those(sequence_dir, tmp_path):
+    keep = [1, 2, 4, 5, 7, 9]  # not the first frame: the evaluation is relative to frame 1
+    out = tmp_path / "run"
+    run_pipeline(GroundTruthAt(open_dataset(sequence_dir, kind="kitti"), keep), options(map=False), out)
+    metrics = json.loads((out / "metrics.json").read_text())["trajectory"]
+    assert metrics["n_poses"] == len(keep) and metrics["align"] == "none"
+    est = read_kitti(out / "trajectory_kitti.txt").poses[keep]
+    gt = read_kitti(sequence_dir.parent.parent / "poses" / "00.txt").poses[keep]
+    est_rel = np.linalg.inv(est[0]) @ est
+    gt_rel = np.linalg.inv(gt[0]) @ gt
+    ate = np.sqrt(np.mean(np.sum((est_rel[:, :3, 3] - gt_rel[:, :3, 3]) ** 2, axis=1)))
+    assert metrics["ate_rmse"] == pytest.approx(ate, rel=1e-6)

@@ -11,8 +11,9 @@ from slam_prior.priors import NoisyGroundTruthPrior, ground_truth_prior, make_pr
 from slam_prior.slam.ba import BAOptions, dense_ba
 from slam_prior.slam.correspondence import DisFlow
 from slam_prior.slam.filler import interpolate
-from slam_prior.slam.graph import FactorGraph, proximity_pairs, temporal_pairs
+from slam_prior.slam.graph import FactorGraph, pair_chunks, proximity_pairs, temporal_pairs
 from slam_prior.slam.keyframes import KeyframeBuffer
+from slam_prior.slam.system import KeyframeDepths
 from slam_prior.types import Frame
 
 
@@ -115,6 +116,47 @@ def test_factor_graph_adds_each_edge_once_and_retires_old_ones():
     assert len(g.edges_within(keep_retired_from=0)) == 3 and len(g.edges_within(keep_retired_from=1)) == 1
     g.reactivate()
     assert len(g.active) == 3 and len(g.retired) == 0
+
+
+def test_chunked_matching_equals_matching_all_edges_at_once():
+    b, src = _buffer_with_poses(6)
+    intr = torch.tensor(CAMERA.resize(80, 24).as_tuple(), dtype=torch.float64)
+    pairs = [(i, j) for i in range(6) for j in range(6) if i != j]
+    whole, chunked = FactorGraph(b, src, intr), FactorGraph(b, src, intr)
+    whole.add(pairs)
+    chunked.add(pairs, chunk=4)
+    assert chunked.active.target.dtype == torch.float32
+    by_pair = {(i, j): e for e, (i, j) in enumerate(zip(chunked.active.ii.tolist(), chunked.active.jj.tolist(),
+                                                         strict=True))}
+    order = torch.tensor([by_pair[(i, j)] for i, j in zip(whole.active.ii.tolist(), whole.active.jj.tolist(),
+                                                           strict=True)])
+    assert torch.equal(chunked.active.target[order], whole.active.target)
+    assert torch.equal(chunked.active.weight[order], whole.active.weight)
+    chunked.refresh(torch.ones(len(pairs), dtype=torch.bool), chunk=3)
+    assert torch.equal(chunked.active.target[order], whole.active.target)
+
+
+def test_pair_chunks_cover_every_edge_once_and_keep_reverse_edges_together():
+    ii = torch.tensor([0, 1, 2, 1, 3, 2, 0, 4, 4])
+    jj = torch.tensor([1, 0, 1, 2, 2, 3, 4, 0, 3])
+    chunks = pair_chunks(ii, jj, chunk=2)
+    assert sorted(torch.cat(chunks).tolist()) == list(range(len(ii)))
+    for c in chunks:
+        inside = set(zip(ii[c].tolist(), jj[c].tolist(), strict=True))
+        assert all((j, i) in inside for i, j in inside if (j, i) in set(zip(ii.tolist(), jj.tolist(), strict=True)))
+    assert [c.tolist() for c in pair_chunks(ii[:2], jj[:2], chunk=4)] == [[0, 1]]  # small sets keep their order
+
+
+def test_keyframe_depths_are_made_on_access_from_the_ba_inverse_depths():
+    disps = np.stack([np.full((3, 4), 0.5, np.float32), np.full((3, 4), 1e-6, np.float32)])
+    disps[0, 0, 0] = 0.25
+    depths = KeyframeDepths(disps, size=(8, 6), min_disp=1e-4)
+    assert len(depths) == 2 and depths.shape == (2, 6, 8)
+    first = depths[0]
+    assert first.shape == (6, 8) and first.dtype == np.float32
+    assert first[-1, -1] == pytest.approx(2.0) and first[0, 0] == pytest.approx(4.0)
+    assert np.all(depths[1] == 0)  # below min_disp: invalid
+    assert np.array_equal(np.asarray(depths)[0], first)
 
 
 def test_interpolation_is_halfway_along_the_geodesic():

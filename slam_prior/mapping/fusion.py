@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -15,25 +15,31 @@ VOXELS_PER_MEDIAN_DEPTH = 100  # default voxel = median keyframe depth / 100 (15
 DEPTH_MAX_PERCENTILE = 95  # default fusion range: this percentile of the keyframe depths
 
 
-def default_map_scale(depths: np.ndarray) -> tuple[float, float]:
-    """(voxel size, depth_max) suited to keyframe depth maps (K×H×W, 0 = invalid), in their units."""
-    valid = depths[depths > 0]
+STATS_STRIDE = 4  # pixels: the default scale is taken from every 4th row and column of each map
+
+
+def default_map_scale(depths: Sequence[np.ndarray]) -> tuple[float, float]:
+    """(voxel size, depth_max) suited to keyframe depth maps (K maps H×W, 0 = invalid), in their units;
+    from a strided sample of each map, so that a long run's maps are not all held at once."""
+    sample = [np.asarray(depths[k])[::STATS_STRIDE, ::STATS_STRIDE] for k in range(len(depths))]
+    valid = np.concatenate([d[d > 0] for d in sample]) if sample else np.zeros(0, np.float32)
     if valid.size == 0:
         return 0.1, 10.0
     voxel = float(np.clip(np.median(valid) / VOXELS_PER_MEDIAN_DEPTH, MIN_VOXEL, MAX_VOXEL))
     return voxel, float(np.percentile(valid, DEPTH_MAX_PERCENTILE))
 
 
-def fuse_keyframes(depths: np.ndarray, poses: np.ndarray, intrinsics: Pinhole,
+def fuse_keyframes(depths: Sequence[np.ndarray], poses: np.ndarray, intrinsics: Pinhole,
                    rgb_of: Callable[[int], np.ndarray | None], voxel_size: float | None = None,
                    depth_max: float | None = None) -> TSDFMap:
-    """TSDF of K keyframes: depths K×H×W (z-depth at `intrinsics`), poses K×4×4 T_wc, `rgb_of(k)` the
-    k-th keyframe's image at any size (resized here) or None."""
+    """TSDF of K keyframes: depths K maps H×W (z-depth at `intrinsics`; an array, or a sequence whose maps
+    are made one at a time), poses K×4×4 T_wc, `rgb_of(k)` the k-th keyframe's image at any size (resized
+    here) or None."""
     auto_voxel, auto_max = default_map_scale(depths)
     tsdf = TSDFMap(voxel_size=voxel_size or auto_voxel, depth_max=depth_max or auto_max)
     for k in range(len(depths)):
-        rgb = rgb_of(k)
-        if rgb is not None and rgb.shape[:2] != depths[k].shape:
+        depth, rgb = depths[k], rgb_of(k)
+        if rgb is not None and rgb.shape[:2] != depth.shape:
             rgb = cv2.resize(rgb, intrinsics.size, interpolation=cv2.INTER_AREA)
-        tsdf.integrate(depths[k], rgb, intrinsics, poses[k])
+        tsdf.integrate(depth, rgb, intrinsics, poses[k])
     return tsdf

@@ -2,8 +2,8 @@
 
 Residual r = target − reproject(pose_i, pose_j, d_i), weighted per axis (and by a Huber factor).
 Damped Gauss–Newton: the inverse-depth block C is diagonal and is eliminated with the Schur
-complement, S = B − E C⁻¹ Eᵀ, a 6N×6N system. Where a depth prior is valid the residual
-α·(d − d_prior)² takes the place of the depth damping (DROID-SLAM's RGB-D mode).
+complement, S = B − E C⁻¹ Eᵀ, a sparse 6N×6N system (pose_system.py). Where a depth prior is valid the
+residual α·(d − d_prior)² takes the place of the depth damping (DROID-SLAM's RGB-D mode).
 
 Written by hand because no library solves this structured problem on the CPU (DROID-SLAM's kernel is
 CUDA only). E is never formed: the depth of frame i appears only in the edges leaving i, so
@@ -18,6 +18,7 @@ import torch
 
 from slam_prior.geometry import lie
 from slam_prior.geometry.projective import reproject
+from slam_prior.slam.pose_system import PoseSystem
 
 
 @dataclass
@@ -81,11 +82,11 @@ def _linearise(poses, disps, intr, ii, jj, target, weight, huber, dtype):
     return tuple(x.double() for x in (H, g, Ek, Ck, wk, cost))
 
 
-def _scatter_blocks(S, rows_a, rows_b, Q):
-    """S (N, N, 6, 6) += the four 6×6 blocks of Q (K, 12, 12) at (row_a, row_b) pairs."""
+def _scatter_blocks(S: PoseSystem, rows_a, rows_b, Q):
+    """S += the four 6×6 blocks of Q (K, 12, 12) at (row_a, row_b) pairs."""
     for a, ra in enumerate(rows_a):
         for b, rb in enumerate(rows_b):
-            S.index_put_((ra, rb), Q[:, 6 * a:6 * a + 6, 6 * b:6 * b + 6], accumulate=True)
+            S.add(ra, rb, Q[:, 6 * a:6 * a + 6, 6 * b:6 * b + 6])
 
 
 def _schur_update(S, ci, cj, G, Ek) -> None:
@@ -123,13 +124,13 @@ def dense_ba(
     poses (N, 7) world-to-camera; disps (N, H, W) inverse depth; intrinsics [fx, fy, cx, cy] at the
     BA resolution; ii, jj (E,) edge source / target frames; target (E, H, W, 2) pixel coordinates in
     frame j; weight (E, H, W, 2) ≥ 0; fixed (N,) bool, poses held constant; prior (N, H, W) inverse
-    depth, 0 where invalid; alpha (N, H, W) prior weights. Everything is converted to float64.
+    depth, 0 where invalid; alpha (N, H, W) prior weights. Targets and weights are read per chunk of
+    edges in `options.linearise_dtype` (they may be stored in float32); the rest is float64.
     """
     opt = options or BAOptions()
     f64 = torch.float64
     poses, disps = poses.to(f64).clone(), disps.to(f64).clone()
     intr = intrinsics.to(f64)
-    target, weight = target.to(f64), weight.to(f64)
     N, h, w = disps.shape
     P = h * w
     if prior is not None:
@@ -142,7 +143,7 @@ def dense_ba(
     chunks = _source_chunks(ii, opt.edge_chunk)
     cost = float("nan")
     for _ in range(opt.iterations):
-        S = torch.zeros(N, N, 6, 6, dtype=f64)
+        S = PoseSystem(N)
         rhs = torch.zeros(N, 6, dtype=f64)
         # no edges leave a frame: only the damping / prior acts on its inverse depth
         C = torch.full((N, P), opt.eta, dtype=f64)
@@ -162,9 +163,10 @@ def dense_ba(
             rhs.index_add_(0, cj, g[:, 6:])
             # every edge of these source frames is in this chunk, so their C and wd are complete here
             src = torch.unique(ci)
-            Csrc = torch.zeros(N, P, dtype=f64).index_add_(0, ci, Ck)[src]
+            local = torch.searchsorted(src, ci)
+            Csrc = torch.zeros(len(src), P, dtype=f64).index_add_(0, local, Ck)
             C[src] = Csrc + C[src] + opt.lm * Csrc
-            wd[src] = wd[src] + torch.zeros(N, P, dtype=f64).index_add_(0, ci, wk)[src]
+            wd[src] = wd[src] + torch.zeros(len(src), P, dtype=f64).index_add_(0, local, wk)
             G = Ek / C[ci][..., None]
             _schur_update(S, ci, cj, G, Ek)
             u = torch.einsum("epa,ep->ea", G, wd[ci])
@@ -172,14 +174,7 @@ def dense_ba(
             rhs.index_add_(0, cj, -u[:, 6:])
             if len(chunks) == 1:
                 cached[n] = Ek
-        dx = torch.zeros(N, 6, dtype=f64)
-        if len(free):
-            A = S[free][:, free].permute(0, 2, 1, 3).reshape(6 * len(free), 6 * len(free))
-            A = A + opt.lm * torch.diag(torch.diagonal(A)) + 1e-9 * torch.eye(len(A), dtype=f64)
-            b = rhs[free].reshape(-1)
-            L, info = torch.linalg.cholesky_ex(A)
-            sol = torch.cholesky_solve(b[:, None], L)[:, 0] if int(info) == 0 else torch.linalg.lstsq(A, b).solution
-            dx[free] = sol.reshape(-1, 6)
+        dx = S.solve(rhs, free, opt.lm)
         back = torch.zeros(N, P, dtype=f64)
         for n, idx in enumerate(chunks):
             ci, cj = ii[idx], jj[idx]

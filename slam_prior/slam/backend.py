@@ -5,6 +5,8 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import torch
+
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.frontend import run_window_ba
 from slam_prior.slam.graph import FactorGraph, proximity_pairs
@@ -29,13 +31,22 @@ def global_ba(graph: FactorGraph, options: BackendOptions, ba: BAOptions) -> Non
     if n < 3:
         return
     graph.reactivate()
+    ii, jj = graph.active.ii, graph.active.jj
+    chosen: list[tuple[int, int]] = []
     for k in range(n):
-        candidates = list(range(max(0, k - options.proximity_window), max(0, k - options.skip)))
+        lo = max(0, k - options.proximity_window)
+        candidates = list(range(lo, max(0, k - options.skip)))
         if not candidates:
             continue
-        existing = set(zip(graph.active.ii.tolist(), graph.active.jj.tolist(), strict=True))
-        graph.add(proximity_pairs(b, graph.intrinsics, [k], candidates, options.max_flow, options.max_pairs,
-                                  options.suppression, existing))
+        # only edges with both ends in [lo, k] (± suppression) can suppress a pair of k: a set of those,
+        # not of every edge, keeps this loop linear in the number of keyframes
+        near = (torch.minimum(ii, jj) >= lo - options.suppression) & (torch.maximum(ii, jj) <= k + options.suppression)
+        existing = set(zip(ii[near].tolist(), jj[near].tolist(), strict=True))
+        existing.update(p for p in chosen[-8 * options.max_pairs * options.proximity_window:]
+                        if min(p) >= lo - options.suppression)
+        chosen += proximity_pairs(b, graph.intrinsics, [k], candidates, options.max_flow, options.max_pairs,
+                                  options.suppression, existing)
+    graph.add(chosen)
     logger.info("global BA: %d keyframes, %d edges", n, len(graph.active))
     run_window_ba(graph, 0, n - 1, ba, options.iterations[0], margin=0)
     graph.refresh(graph.active.ii >= 0)

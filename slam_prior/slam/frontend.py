@@ -36,7 +36,8 @@ def run_window_ba(graph: FactorGraph, lo: int, last: int, ba: BAOptions, iterati
     b = graph.buffer
     edges = graph.edges_within(keep_retired_from=lo - margin)
     keep = (edges.ii <= last) & (edges.jj <= last)
-    edges = edges.select(keep)
+    if not bool(keep.all()):
+        edges = edges.select(keep)
     if len(edges) == 0:
         return 0.0
     first = int(torch.minimum(edges.ii.min(), edges.jj.min()))

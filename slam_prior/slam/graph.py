@@ -19,7 +19,7 @@ from slam_prior.slam.keyframes import KeyframeBuffer
 
 @dataclass
 class Edges:
-    """A set of directed edges with their correspondence targets (E, h, w, 2) and weights."""
+    """A set of directed edges with their correspondence targets (E, h, w, 2) and weights (float32)."""
 
     ii: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
     jj: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
@@ -35,12 +35,16 @@ class Edges:
         return Edges(self.ii[mask], self.jj[mask], self.target[mask], self.weight[mask])
 
     def extend(self, other: Edges) -> Edges:
-        if len(self) == 0:
-            return other
-        if len(other) == 0:
-            return self
-        return Edges(torch.cat([self.ii, other.ii]), torch.cat([self.jj, other.jj]),
-                     torch.cat([self.target, other.target]), torch.cat([self.weight, other.weight]))
+        return Edges.concat([self, other])
+
+    @staticmethod
+    def concat(parts: list[Edges]) -> Edges:
+        """All edges of `parts` in order, copied once (appending one by one would copy the targets again
+        for every part)."""
+        parts = [p for p in parts if len(p)]
+        if len(parts) <= 1:
+            return parts[0] if parts else Edges()
+        return Edges(*(torch.cat([getattr(p, name) for p in parts]) for name in ("ii", "jj", "target", "weight")))
 
 
 def frame_distance(buffer: KeyframeBuffer, intrinsics: torch.Tensor, ii, jj, step: int = 2) -> torch.Tensor:
@@ -81,10 +85,7 @@ class FactorGraph:
     @property
     def retired(self) -> Edges:
         """All retired edges."""
-        out = Edges()
-        for _, edges in self._retired:
-            out = out.extend(edges)
-        return out
+        return Edges.concat([edges for _, edges in self._retired])
 
     def has_edge(self, i: int, j: int) -> bool:
         return (i, j) in self._pairs
@@ -94,15 +95,15 @@ class FactorGraph:
         self.active = self.active.extend(self.retired)
         self._retired = []
 
-    def add(self, pairs: list[tuple[int, int]]) -> None:
-        """Add directed edges that do not exist yet, with fresh correspondences."""
+    def add(self, pairs: list[tuple[int, int]], chunk: int = 256) -> None:
+        """Add directed edges that do not exist yet, with fresh correspondences (matched in chunks)."""
         pairs = [(i, j) for i, j in dict.fromkeys(pairs) if i != j and not self.has_edge(i, j)]
         if not pairs:
             return
         ii = torch.tensor([p[0] for p in pairs])
         jj = torch.tensor([p[1] for p in pairs])
-        target, weight = self.correspondences(ii, jj)
-        self.active = self.active.extend(Edges(ii, jj, target, weight))
+        parts = [Edges(ii[c], jj[c], *self.correspondences(ii[c], jj[c])) for c in pair_chunks(ii, jj, chunk)]
+        self.active = Edges.concat([self.active, *parts])
         self._pairs.update(pairs)
 
     def correspondences(self, ii: torch.Tensor, jj: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -123,11 +124,12 @@ class FactorGraph:
             else:
                 t, w = self.source.match(b.features[i], b.features[j], seeds[e])
             out[e] = (t, w)
-        targets = torch.stack([torch.from_numpy(t) for t, _ in out]).double()
-        weights = torch.stack([torch.from_numpy(w) for _, w in out]).double()
+        # float32 as the matcher gives them (the BA linearises in float32): half the memory of the edges
+        targets = torch.stack([torch.from_numpy(np.asarray(t, np.float32)) for t, _ in out])
+        weights = torch.stack([torch.from_numpy(np.asarray(w, np.float32)) for _, w in out])
         return targets, weights
 
-    def refresh(self, mask: torch.Tensor, tolerance_px: float = 0.0) -> None:
+    def refresh(self, mask: torch.Tensor, tolerance_px: float = 0.0, chunk: int = 256) -> None:
         """Recompute the correspondences of the active edges in `mask` from the current estimate, skipping
         edges whose matches the estimate already reproduces within `tolerance_px` (weighted mean)."""
         if tolerance_px > 0 and int(mask.sum()):
@@ -140,11 +142,12 @@ class FactorGraph:
             chosen = torch.nonzero(mask).flatten()[mean > tolerance_px]
             mask = torch.zeros_like(mask)
             mask[chosen] = True
-        if int(mask.sum()) == 0:
-            return
-        target, weight = self.correspondences(self.active.ii[mask], self.active.jj[mask])
-        self.active.target[mask] = target
-        self.active.weight[mask] = weight
+        chosen = torch.nonzero(mask).flatten()
+        for c in pair_chunks(self.active.ii[chosen], self.active.jj[chosen], chunk):
+            part = chosen[c]
+            target, weight = self.correspondences(self.active.ii[part], self.active.jj[part])
+            self.active.target[part] = target
+            self.active.weight[part] = weight
 
     def retire(self, before: int) -> None:
         """Move active edges with an end before keyframe `before` to the retired set."""
@@ -161,10 +164,27 @@ class FactorGraph:
             if before <= keep_retired_from:
                 break  # the bounds only grow: this batch and all earlier ones have an end below
             recent.append(edges.select((edges.ii >= keep_retired_from) & (edges.jj >= keep_retired_from)))
-        out = self.active
-        for edges in reversed(recent):
-            out = out.extend(edges)
-        return out
+        return Edges.concat([self.active, *reversed(recent)])
+
+
+def pair_chunks(ii: torch.Tensor, jj: torch.Tensor, chunk: int) -> list[torch.Tensor]:
+    """Index sets of about `chunk` edges each, an edge in the same set as its reverse (the two are matched
+    together): the reprojection of thousands of edges at once would take gigabytes. Up to `chunk` edges
+    stay one set in their order."""
+    if len(ii) <= chunk:
+        return [torch.arange(len(ii))] if len(ii) else []
+    n = int(torch.maximum(ii, jj).max()) + 1
+    key = torch.minimum(ii, jj) * n + torch.maximum(ii, jj)
+    order = torch.argsort(key, stable=True)
+    key = key[order]
+    out, start = [], 0
+    while start < len(order):
+        stop = min(start + chunk, len(order))
+        while stop < len(order) and key[stop] == key[stop - 1]:
+            stop += 1
+        out.append(order[start:stop])
+        start = stop
+    return out
 
 
 def temporal_pairs(k: int, first: int, radius: int) -> list[tuple[int, int]]:

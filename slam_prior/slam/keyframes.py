@@ -25,6 +25,7 @@ class KeyframeBuffer:
         self.timestamp: list[float] = []
         self.segment: list[int] = []
         self.features: list[object] = []
+        self._segment_first: list[int] = []  # buffer index of the first keyframe of each keyframe's segment
 
     def __len__(self) -> int:
         return self.count
@@ -47,6 +48,8 @@ class KeyframeBuffer:
         self.alpha[k] = 0 if alpha is None else alpha
         self.frame_index.append(int(frame_index))
         self.timestamp.append(float(timestamp))
+        same_segment = k > 0 and self.segment[-1] == int(segment)
+        self._segment_first.append(self._segment_first[-1] if same_segment else k)
         self.segment.append(int(segment))
         self.features.append(features)
         self.count += 1
@@ -54,10 +57,7 @@ class KeyframeBuffer:
 
     def segment_start(self, k: int) -> int:
         """Buffer index of the first keyframe of keyframe k's segment."""
-        s = self.segment[k]
-        while k > 0 and self.segment[k - 1] == s:
-            k -= 1
-        return k
+        return self._segment_first[k]
 
     def has_prior(self) -> bool:
         return bool((self.alpha[: self.count] > 0).any())

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import cv2
@@ -63,6 +64,37 @@ class SlamConfig:
             raise SlamPriorError(f"height {self.height} must be a multiple of ba_stride {self.ba_stride}")
 
 
+class KeyframeDepths(Sequence):
+    """Keyframe z-depths (metres, 0 = invalid) at the working resolution, made on access from the BA
+    inverse depths (bilinear in inverse depth): all of them at the working resolution would take 0.5 MB a
+    keyframe, 1 GB for a KITTI-length drive."""
+
+    def __init__(self, disps: np.ndarray, size: tuple[int, int], min_disp: float):
+        self.disps = np.ascontiguousarray(disps, dtype=np.float32)  # (K, h, w) at the BA resolution
+        self.size = size  # (W, H) working resolution
+        self.min_disp = min_disp
+
+    def __len__(self) -> int:
+        return len(self.disps)
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        if isinstance(k, slice):
+            raise TypeError("KeyframeDepths: index one keyframe at a time, or np.asarray() for all")
+        disp = cv2.resize(self.disps[k], self.size, interpolation=cv2.INTER_LINEAR)
+        good = disp > self.min_disp
+        out = np.zeros(disp.shape, dtype=np.float32)
+        out[good] = 1.0 / disp[good]
+        return out
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (len(self), self.size[1], self.size[0])
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        out = np.stack([self[k] for k in range(len(self))]) if len(self) else np.zeros(self.shape, np.float32)
+        return out if dtype is None else out.astype(dtype)
+
+
 @dataclass
 class SlamResult:
     """Output of a run. Poses are camera-to-world T_wc; depths are z-depth in metres (scale-free without
@@ -71,7 +103,7 @@ class SlamResult:
     trajectory: Trajectory  # one pose per input frame
     keyframe_indices: np.ndarray  # (K,) input frame index of each keyframe
     keyframe_poses: np.ndarray  # (K, 4, 4) T_wc
-    keyframe_depths: np.ndarray  # (K, H, W) float32
+    keyframe_depths: KeyframeDepths  # K maps (H, W) float32, made on access
     intrinsics: Pinhole  # working resolution
     segments: np.ndarray  # (K,) segment id of each keyframe; a new segment starts after a tracking loss
     stats: dict
@@ -257,11 +289,6 @@ class SlamSystem:
             stats=dict(self.stats),
         )
 
-    def _keyframe_depths(self) -> np.ndarray:
-        """BA inverse depths upsampled (bilinear, in inverse depth) to the working resolution, as depth."""
-        out = np.zeros((self.buffer.count, self.camera.height, self.camera.width), dtype=np.float32)
-        for k in range(self.buffer.count):
-            disp = cv2.resize(self.buffer.disps[k].numpy(), self.camera.size, interpolation=cv2.INTER_LINEAR)
-            good = disp > self.config.ba.min_disp
-            out[k][good] = (1.0 / disp[good]).astype(np.float32)
-        return out
+    def _keyframe_depths(self) -> KeyframeDepths:
+        return KeyframeDepths(self.buffer.disps[: self.buffer.count].numpy(), self.camera.size,
+                              self.config.ba.min_disp)

@@ -8,6 +8,8 @@ and δ1 on held-out clips (canonical depths, see data.py). Rank 0 writes into `o
                      metadata: training data, CSTM mode, canonical focal, step, last validation metrics
     train_state.pth  everything needed to resume: model, optimiser, schedule, step, epoch, settings
     history.json     logged losses and validation metrics per step
+    best_model.pth   model.pth of the step with the lowest validation AbsRel so far (kept when a later
+                     part of the run drifts)
 
 All three are written atomically. Running again with the same `out` resumes from train_state.pth: the
 step count, optimiser and schedule continue; the data restarts at the next epoch.
@@ -313,6 +315,7 @@ class Trainer:
                     if self.val_data is not None and (self.step % s.val_every == 0 or done):
                         if self.ranks.main:
                             record.update(self.validate())
+                            self._keep_if_best(record)
                         self._barrier()
                     self.history.append(record)
                     if self.ranks.main:
@@ -326,6 +329,17 @@ class Trainer:
             self.epoch += 1
         bar.close()
         return record
+
+    def best_abs_rel(self) -> float:
+        """Lowest validation AbsRel logged so far (inf before the first validation)."""
+        return min((h["abs_rel"] for h in self.history if "abs_rel" in h), default=math.inf)
+
+    def _keep_if_best(self, record: dict) -> None:
+        """Write best_model.pth when the validation in `record` (not yet in the history) beats every earlier one."""
+        if record["abs_rel"] < self.best_abs_rel():
+            self.out.mkdir(parents=True, exist_ok=True)
+            metrics = {k: record[k] for k in ("step", "abs_rel", "delta1")}
+            save_checkpoint(self.out / "best_model.pth", self.model, {**self.metadata(), "metrics": metrics})
 
     def _finished(self, elapsed: float) -> bool:
         """Step count reached, or the time limit passed (rank 0's clock decides for all ranks)."""
