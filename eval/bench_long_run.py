@@ -89,7 +89,8 @@ def run_once(data: Path, prior: str, out: Path, extra: list[str]) -> dict:
     if mesh.is_file():
         header = mesh.read_bytes()[:400].decode("ascii", "replace")
         vertices = re.search(r"element vertex (\d+)", header)
-        record["map"] = {"mesh_mib": mesh.stat().st_size / 2**20, "vertices": int(vertices.group(1)) if vertices else None}
+        record["map"] = {"mesh_mib": mesh.stat().st_size / 2**20,
+                         "vertices": int(vertices.group(1)) if vertices else None}
     return record
 
 
