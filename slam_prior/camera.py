@@ -7,16 +7,21 @@ is the *centre* of the top-left pixel, so a resize by s maps a coordinate as u' 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from slam_prior.errors import SlamPriorError
 
+DISTORTION_LENGTHS = (0, 4, 5)  # none, (k1, k2, p1, p2) or (k1, k2, p1, p2, k3): OpenCV's model
+
 
 @dataclass(frozen=True)
 class Pinhole:
-    """Pinhole intrinsics in pixels of an image of `width` × `height` pixels."""
+    """Pinhole intrinsics in pixels of an image of `width` × `height` pixels, optionally with the lens
+    distortion of the raw images (OpenCV coefficients k1 k2 p1 p2 [k3], in normalised coordinates, so they
+    do not change under resize or crop). Loaders undistort frames on load (`undistorted()` is the camera
+    the frames then have); everything downstream sees a distortion-free pinhole."""
 
     fx: float
     fy: float
@@ -24,8 +29,10 @@ class Pinhole:
     cy: float
     width: int
     height: int
+    dist: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
+        self._check_distortion()
         for name in ("fx", "fy", "cx", "cy"):
             value = getattr(self, name)
             try:
@@ -44,6 +51,25 @@ class Pinhole:
             if int(value) != value or int(value) <= 0:
                 raise SlamPriorError(f"intrinsics: {name}={value!r} must be a positive whole number of pixels")
             object.__setattr__(self, name, int(value))
+
+    def _check_distortion(self) -> None:
+        try:
+            dist = tuple(float(d) for d in self.dist)
+        except (TypeError, ValueError):
+            raise SlamPriorError(f"intrinsics: distortion {self.dist!r} must be numbers k1 k2 p1 p2 [k3]") from None
+        if len(dist) not in DISTORTION_LENGTHS or not all(math.isfinite(d) for d in dist):
+            raise SlamPriorError(
+                f"intrinsics: distortion must be 4 or 5 finite numbers k1 k2 p1 p2 [k3] (OpenCV), got {self.dist!r}"
+            )
+        object.__setattr__(self, "dist", dist if any(dist) else ())
+
+    @property
+    def distorted(self) -> bool:
+        return bool(self.dist)
+
+    def undistorted(self) -> Pinhole:
+        """The same intrinsics without lens distortion: the camera of the undistorted images."""
+        return replace(self, dist=())
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -89,7 +115,8 @@ class Pinhole:
         """Intrinsics of the image resized to `width` × `height` (half-pixel-centre convention)."""
         sx, sy = width / self.width, height / self.height
         return Pinhole(
-            self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5, width, height
+            self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5, width, height,
+            self.dist,
         )
 
     def scale(self, factor: float) -> Pinhole:
@@ -98,12 +125,13 @@ class Pinhole:
 
     def crop(self, left: int, top: int, width: int, height: int) -> Pinhole:
         """Intrinsics of the window [left, left+width) × [top, top+height). Inverse: `pad`."""
-        return Pinhole(self.fx, self.fy, self.cx - left, self.cy - top, width, height)
+        return Pinhole(self.fx, self.fy, self.cx - left, self.cy - top, width, height, self.dist)
 
     def pad(self, left: int, top: int, right: int, bottom: int) -> Pinhole:
         """Intrinsics after adding borders. Inverse: `crop(left, top, width, height)`."""
         return Pinhole(
-            self.fx, self.fy, self.cx + left, self.cy + top, self.width + left + right, self.height + top + bottom
+            self.fx, self.fy, self.cx + left, self.cy + top, self.width + left + right, self.height + top + bottom,
+            self.dist,
         )
 
     # ----------------------------------------------------------------- geometry

@@ -8,6 +8,7 @@ import pytest
 
 from slam_prior import SlamPriorError
 from slam_prior.datasets import detect_kind, open_dataset
+from slam_prior.datasets.undistort import Undistortion
 from slam_prior.io.images import KITTI_DEPTH_SCALE, read_depth_png, write_depth_png, write_rgb
 from slam_prior.io.trajectory import read_tum
 
@@ -141,7 +142,8 @@ def test_tum_rgbd_association_and_depth_scale(tum_dir, shared_dir):
     assert ds.intrinsics.as_tuple() == (517.3, 516.5, 318.6, 255.3)  # fr1 from the folder name
     frame = ds[0]
     nyu = read_depth_png(shared_dir / "data/real/nyu_demo/depth/sync_depth_00000.png", 1000.0)
-    np.testing.assert_allclose(frame.gt_depth, nyu, atol=1e-4)
+    assert ds.intrinsics.distorted and not frame.intrinsics.distorted  # fr1 frames are undistorted on load
+    np.testing.assert_allclose(frame.gt_depth, Undistortion(ds.intrinsics).labels(nyu), atol=1e-4)
     np.testing.assert_allclose(frame.gt_pose[:3, 3], [0.10, 0, 0], atol=1e-6)
     assert ds[1].gt_pose is not None and ds[2].gt_pose is None  # beyond the ground truth by > 0.02 s
     gt = read_tum(tum_dir / "groundtruth.txt")

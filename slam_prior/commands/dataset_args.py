@@ -19,11 +19,25 @@ def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--fy", type=float, help="vertical focal length (default: fx)")
     group.add_argument("--cx", type=float, help="principal point x (default: image centre)")
     group.add_argument("--cy", type=float, help="principal point y (default: image centre)")
+    group.add_argument("--dist", type=distortion, metavar="K1,K2,P1,P2[,K3]",
+                       help="lens distortion (OpenCV model) of image folders and videos; frames are undistorted "
+                            "on load (also the key 'dist' of intrinsics.yaml)")
     group.add_argument("--camera", help="KITTI camera 2|3 (default 2) or TUM camera fr1|fr2|fr3 (default: by name)")
+
+
+def distortion(text: str) -> tuple[float, ...]:
+    """'k1,k2,p1,p2[,k3]' -> floats (argparse type)."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give 4 or 5 numbers separated by commas") from None
+    if len(values) not in (4, 5):
+        raise argparse.ArgumentTypeError(f"{text!r}: give 4 or 5 numbers k1,k2,p1,p2[,k3], not {len(values)}")
+    return values
 
 
 def open_dataset_from_args(args: argparse.Namespace) -> FrameSequence:
     options = {"sequence": args.sequence, "fx": args.fx, "fy": args.fy, "cx": args.cx, "cy": args.cy,
-               "camera": args.camera}
+               "dist": args.dist, "camera": args.camera}
     return open_dataset(args.path, kind=args.dataset, stride=args.stride, start=args.start, end=args.end,
                         **options)

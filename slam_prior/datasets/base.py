@@ -7,6 +7,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from slam_prior.camera import Pinhole
+from slam_prior.datasets.undistort import Undistortion
 from slam_prior.errors import SlamPriorError
 from slam_prior.io.images import read_rgb
 from slam_prior.types import Frame
@@ -45,11 +46,20 @@ class FrameSequence(Sequence):
             index += n
         if not 0 <= index < n:
             raise IndexError(f"frame {index} out of range for a sequence of {n} frames")
-        return self._load(index)
+        return self._pinhole(self._load(index))
 
     def __iter__(self) -> Iterator[Frame]:
         for i in range(len(self)):
-            yield self._load(i)
+            yield self[i]
+
+    def _pinhole(self, frame: Frame) -> Frame:
+        """The frame undistorted when its camera has lens distortion (see datasets/undistort.py)."""
+        if not frame.intrinsics.distorted:
+            return frame
+        undistortion = getattr(self, "_undistortion", None)
+        if undistortion is None or undistortion.raw != frame.intrinsics:
+            undistortion = self._undistortion = Undistortion(frame.intrinsics)
+        return undistortion.frame(frame)
 
     def _load(self, index: int) -> Frame:
         raise NotImplementedError
@@ -67,9 +77,10 @@ class FrameSequence(Sequence):
 
     def describe(self) -> str:
         k = self.intrinsics
+        lens = f", distortion {' '.join(f'{d:g}' for d in k.dist)} (frames are undistorted)" if k.distorted else ""
         return (
             f"{self.name}: {len(self)} frames of {k.width}×{k.height}, "
-            f"fx={k.fx:.2f} fy={k.fy:.2f} cx={k.cx:.2f} cy={k.cy:.2f}"
+            f"fx={k.fx:.2f} fy={k.fy:.2f} cx={k.cx:.2f} cy={k.cy:.2f}{lens}"
         )
 
 

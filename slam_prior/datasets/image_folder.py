@@ -19,13 +19,14 @@ from slam_prior.types import Frame
 
 class ImageFolder(FrameSequence):
     def __init__(self, path: str | Path, fps: float = 10.0, fx: float | None = None, fy: float | None = None,
-                 cx: float | None = None, cy: float | None = None):
+                 cx: float | None = None, cy: float | None = None,
+                 dist: tuple[float, ...] | None = None):
         path = Path(path)
         self.root = path
         self.name = f"image_folder {path.name}"
         self.images = list_images(path)
         first = read_rgb(self.images[0])
-        options = {"fx": fx, "fy": fy, "cx": cx, "cy": cy}
+        options = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "dist": dist}
         self.intrinsics = resolve_intrinsics(options, path, first.shape[1], first.shape[0])
         times = path / "times.txt"
         if times.is_file():

@@ -1,5 +1,6 @@
-"""Intrinsics for loaders without a calibration file: options (--fx --fy --cx --cy) or an
-`intrinsics.yaml|json` file beside the data with keys fx, fy, cx, cy (optionally width, height)."""
+"""Intrinsics for loaders without a calibration file: options (--fx --fy --cx --cy [--dist]) or an
+`intrinsics.yaml|json` file beside the data with keys fx, fy, cx, cy (optionally width, height and dist,
+the OpenCV distortion coefficients [k1, k2, p1, p2] or [k1, k2, p1, p2, k3])."""
 
 from __future__ import annotations
 
@@ -34,9 +35,9 @@ def intrinsics_from_options(options: dict, width: int, height: int) -> Pinhole |
     cx = options.get("cx") if options.get("cx") is not None else (width - 1) / 2
     cy = options.get("cy") if options.get("cy") is not None else (height - 1) / 2
     try:
-        return Pinhole(fx, fy, cx, cy, width=width, height=height)
+        return Pinhole(fx, fy, cx, cy, width=width, height=height, dist=tuple(options.get("dist") or ()))
     except SlamPriorError as exc:
-        raise SlamPriorError(f"options --fx/--fy/--cx/--cy: {exc}") from None
+        raise SlamPriorError(f"options --fx/--fy/--cx/--cy/--dist: {exc}") from None
 
 
 def resolve_intrinsics(options: dict, folder: Path, width: int, height: int) -> Pinhole:
@@ -54,7 +55,9 @@ def resolve_intrinsics(options: dict, folder: Path, width: int, height: int) -> 
     for key, actual in (("width", width), ("height", height)):
         if key in data and int(data[key]) != actual:
             raise SlamPriorError(f"{files[0]}: intrinsics are for {key} {data[key]} but the images have {actual}")
+    dist = options.get("dist") or data.get("dist") or ()
     try:
-        return Pinhole(data["fx"], data["fy"], data["cx"], data["cy"], width=width, height=height)
+        return Pinhole(data["fx"], data["fy"], data["cx"], data["cy"], width=width, height=height,
+                       dist=tuple(dist) if isinstance(dist, list | tuple) else dist)
     except SlamPriorError as exc:
         raise SlamPriorError(f"{files[0]}: {exc}") from None

@@ -2,8 +2,9 @@
 
 Depth and ground-truth poses are associated to each RGB timestamp by nearest timestamp within
 `max_dt` seconds (as the benchmark's associate tool does); depth metres = value / 5000.
-Intrinsics: `fx, fy, cx, cy` options, or `camera="fr1"|"fr2"|"fr3"` (the published defaults),
-or detected from 'freiburg1|2|3' in the folder name.
+Intrinsics: `fx, fy, cx, cy` (and `dist`) options, or `camera="fr1"|"fr2"|"fr3"` (the published
+intrinsics and distortion), or detected from 'freiburg1|2|3' in the folder name. Frames of a distorted
+camera are undistorted on load (depth by nearest neighbour, as it is registered to the raw RGB image).
 """
 
 from __future__ import annotations
@@ -21,11 +22,18 @@ from slam_prior.io.images import TUM_DEPTH_SCALE, read_depth_png, read_rgb
 from slam_prior.io.trajectory import read_tum
 from slam_prior.types import Frame
 
-# Published intrinsics of the TUM RGB-D cameras (640×480), pixels.
+# Published intrinsics of the TUM RGB-D cameras (640×480), pixels, and their lens distortion (OpenCV
+# k1 k2 p1 p2 k3; the fr3 images were undistorted before publication). The images of fr1 and fr2 are raw,
+# so their frames are undistorted on load.
 TUM_CAMERAS = {
     "fr1": (517.3, 516.5, 318.6, 255.3),
     "fr2": (520.9, 521.0, 325.1, 249.7),
     "fr3": (535.4, 539.2, 320.1, 247.6),
+}
+TUM_DISTORTION = {
+    "fr1": (0.2624, -0.9531, -0.0054, 0.0026, 1.1633),
+    "fr2": (0.2312, -0.7849, -0.0033, -0.0001, 0.9172),
+    "fr3": (),
 }
 
 
@@ -66,7 +74,7 @@ class TumRgbd(FrameSequence):
     """A TUM RGB-D sequence folder."""
 
     def __init__(self, path: str | Path, camera: str | None = None, fx=None, fy=None, cx=None, cy=None,
-                 max_dt: float = 0.02):
+                 dist=None, max_dt: float = 0.02):
         path = Path(path)
         if not path.is_dir():
             raise SlamPriorError(f"{path}: TUM RGB-D sequence folder not found; check the path")
@@ -86,7 +94,7 @@ class TumRgbd(FrameSequence):
             self.gt_index = associate(self.timestamps, self.gt_trajectory.timestamps, max_dt)
         first = read_rgb(self.images[0])
         height, width = first.shape[:2]
-        options = {"fx": fx, "fy": fy, "cx": cx, "cy": cy}
+        options = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "dist": dist}
         self.intrinsics = intrinsics_from_options(options, width, height) or self._camera(camera, width, height)
 
     def _camera(self, camera: str | None, width: int, height: int) -> Pinhole:
@@ -97,7 +105,7 @@ class TumRgbd(FrameSequence):
             raise SlamPriorError(
                 f"{self.root}: unknown TUM camera {camera!r}; pass camera fr1|fr2|fr3 or --fx --fy --cx --cy"
             )
-        return Pinhole(*TUM_CAMERAS[camera], width=width, height=height)
+        return Pinhole(*TUM_CAMERAS[camera], width=width, height=height, dist=TUM_DISTORTION[camera])
 
     def __len__(self) -> int:
         return len(self.images)

@@ -18,7 +18,8 @@ VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpe
 
 class Video(FrameSequence):
     def __init__(self, path: str | Path, fx: float | None = None, fy: float | None = None,
-                 cx: float | None = None, cy: float | None = None):
+                 cx: float | None = None, cy: float | None = None,
+                 dist: tuple[float, ...] | None = None):
         path = Path(path)
         if not path.is_file():
             raise SlamPriorError(f"{path}: video file not found; check the path")
@@ -33,7 +34,8 @@ class Video(FrameSequence):
         self._next = 0
         first = self._read(0)
         height, width = first.shape[:2]
-        self.intrinsics = resolve_intrinsics({"fx": fx, "fy": fy, "cx": cx, "cy": cy}, path.parent, width, height)
+        options = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "dist": dist}
+        self.intrinsics = resolve_intrinsics(options, path.parent, width, height)
 
     def _open(self) -> cv2.VideoCapture:
         capture = cv2.VideoCapture(str(self.path))
