@@ -25,7 +25,9 @@ log = logging.getLogger(__name__)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="+", help="image files")
-    parser.add_argument("--prior", required=True, help="shipped model name or checkpoint file (.pth)")
+    parser.add_argument("--prior", required=True,
+                        help="tiny-synth (shipped), metric3d-vit-small|large|giant2 (official, downloaded once) "
+                             "or a checkpoint file (.pth)")
     parser.add_argument("--fx", type=float, help="focal length in pixels (else intrinsics.yaml beside the image)")
     parser.add_argument("--fy", type=float)
     parser.add_argument("--cx", type=float)

@@ -16,7 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     slam = parser.add_argument_group("slam")
     slam.add_argument("--prior", default="none",
                       help="depth prior: none (monocular), gt, noisy-gt (ground truth spoiled like a learned "
-                           "prior), or a depth network checkpoint / pretrained name (default: none)")
+                           "prior), tiny-synth (the shipped network), metric3d-vit-small|large|giant2 (official "
+                           "weights, downloaded once) or a checkpoint file (default: none)")
     slam.add_argument("--seed", type=int, default=0, help="seed of the noisy-gt prior")
     slam.add_argument("--keyframe-flow", type=float, help="mean flow (px at 1/8 resolution) for a new keyframe")
     slam.add_argument("--flow-preset", choices=["ultrafast", "fast", "medium"], help="OpenCV DIS preset")

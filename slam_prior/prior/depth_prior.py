@@ -20,6 +20,7 @@ from slam_prior.prior.canonical import canonical_to_metric_scale, image_scale
 from slam_prior.prior.checkpoint import load_checkpoint
 from slam_prior.prior.device import autocast, resolve_device, uses_bf16
 from slam_prior.prior.model import DepthNormalNet
+from slam_prior.prior.official_weights import OFFICIAL, resolve_official
 from slam_prior.types import DepthPrediction, check_rgb
 
 log = logging.getLogger(__name__)
@@ -64,11 +65,15 @@ class DepthPrior:
 
     @classmethod
     def from_pretrained(cls, name: str, device: str | torch.device = "cpu", precision: str = "auto") -> DepthPrior:
-        """A model shipped with the package, by name."""
+        """A model by name: shipped with the package (`tiny-synth`) or an official Metric3D v2 checkpoint
+        (`metric3d-vit-small|large|giant2`, found on disk or downloaded; see official_weights.py)."""
+        if name in OFFICIAL:
+            path, config = resolve_official(name)
+            return cls.from_checkpoint(path, device=device, model=config, precision=precision)
         if name not in PRETRAINED:
-            available = ", ".join(sorted(PRETRAINED)) or "none yet"
+            available = ", ".join(sorted(PRETRAINED) + sorted(OFFICIAL))
             raise SlamPriorError(
-                f"no shipped depth prior named {name!r} (available: {available}); "
+                f"no depth prior named {name!r} (available: {available}); "
                 "use DepthPrior.from_checkpoint(path) for a file on disk"
             )
         return cls.from_checkpoint(ASSETS / PRETRAINED[name], device=device, precision=precision)
