@@ -1,8 +1,10 @@
 import json
 
 import numpy as np
+import open3d as o3d
 import pytest
 import torch
+from PIL import Image
 
 from slam_prior import SlamPriorError
 from slam_prior.camera import Pinhole
@@ -67,6 +69,39 @@ def test_depth_command_writes_maps_and_measures(tiny_checkpoint, tmp_path, capsy
     expected = measure_distance(depth, Pinhole(120, 120, 69.5, 48.5, 140, 98), (10, 10), (120, 80))
     assert summary[0]["measurements"][0]["distance_m"] == pytest.approx(expected, rel=1e-6)
     assert f"{expected:.3f} m" in capsys.readouterr().out
+    cloud = o3d.io.read_point_cloud(str(out / "img_points.ply"))  # camera-frame points in metres
+    k = Pinhole(120, 120, 69.5, 48.5, 140, 98)
+    assert len(cloud.points) == depth.size and cloud.has_colors()
+    np.testing.assert_allclose(np.asarray(cloud.points), k.unproject_depth(depth).reshape(-1, 3), rtol=1e-6)
+
+
+def _jpeg_with_exif(path, tags: dict, size=(160, 120)):
+    image = Image.fromarray(np.full((size[1], size[0], 3), 120, np.uint8))
+    exif = Image.Exif()
+    sub = exif.get_ifd(0x8769)
+    sub.update(tags)
+    image.save(path, exif=exif)
+    return path
+
+
+def test_focal_length_from_exif(tmp_path):
+    from slam_prior.datasets.exif import focal_from_exif
+
+    f35 = _jpeg_with_exif(tmp_path / "a.jpg", {0xA405: 28})
+    focal, source = focal_from_exif(f35, 160, 120)
+    assert focal == pytest.approx(28 * 200 / np.hypot(36, 24)) and "35mm" in source
+    # 4.5 mm lens, 1000 pixels per cm on a 4000-pixel-wide sensor image, this image 160 wide: 450 px × 160/4000
+    sensor = _jpeg_with_exif(tmp_path / "b.jpg", {0x920A: 4.5, 0xA20E: 1000.0, 0xA210: 3, 0xA002: 4000})
+    assert focal_from_exif(sensor, 160, 120)[0] == pytest.approx(4.5 * 100 * 160 / 4000)
+    assert focal_from_exif(_jpeg_with_exif(tmp_path / "c.jpg", {0x920A: 4.5}), 160, 120) is None
+    assert focal_from_exif(tmp_path / "missing.jpg", 160, 120) is None
+
+
+def test_depth_command_takes_the_camera_from_exif(tiny_checkpoint, tmp_path, capsys):
+    image = _jpeg_with_exif(tmp_path / "photo.jpg", {0xA405: 35})
+    assert main(["depth", str(image), "--prior", str(tiny_checkpoint), "--measure", "10,10:100,80"]) == 0
+    out = capsys.readouterr().out
+    assert "FocalLengthIn35mmFilm" in out and f"fx {35 * 200 / np.hypot(36, 24):.1f} px" in out
 
 
 def test_depth_command_bad_input(tiny_checkpoint, tmp_path, capsys):
@@ -75,6 +110,6 @@ def test_depth_command_bad_input(tiny_checkpoint, tmp_path, capsys):
     assert main(["depth", str(image), "--prior", str(tmp_path / "missing.pth"), "--fx", "50"]) == 2
     assert "checkpoint file not found" in capsys.readouterr().err
     assert main(["depth", str(image), "--prior", "no-such-model", "--fx", "50"]) == 2
-    assert "no shipped depth prior named 'no-such-model'" in capsys.readouterr().err
+    assert "no depth prior named 'no-such-model'" in capsys.readouterr().err
     assert main(["depth", str(image), "--prior", str(tiny_checkpoint)]) == 2
     assert "no intrinsics" in capsys.readouterr().err

@@ -12,7 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from slam_prior.camera import Pinhole
-from slam_prior.datasets.intrinsics import resolve_intrinsics
+from slam_prior.datasets.intrinsics import resolve_image_intrinsics
 from slam_prior.errors import SlamPriorError
 from slam_prior.io.atomic import atomic_write, atomic_write_text
 from slam_prior.io.images import KITTI_DEPTH_SCALE, read_rgb, write_depth_png, write_normal_png, write_rgb
@@ -28,14 +28,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--prior", required=True,
                         help="tiny-synth (shipped), metric3d-vit-small|large|giant2 (official, downloaded once) "
                              "or a checkpoint file (.pth)")
-    parser.add_argument("--fx", type=float, help="focal length in pixels (else intrinsics.yaml beside the image)")
+    parser.add_argument("--fx", type=float,
+                        help="focal length in pixels (else intrinsics.yaml beside the image, else the photo's EXIF)")
     parser.add_argument("--fy", type=float)
     parser.add_argument("--cx", type=float)
     parser.add_argument("--cy", type=float)
     parser.add_argument("--measure", action="append", default=[], metavar="U1,V1:U2,V2",
                         help="print the distance in metres between the surfaces at two pixels (repeatable)")
     parser.add_argument("--out", help="folder for depth (16-bit PNG, value = m × 256, and .npy), normal and "
-                                      "preview images; default: print measurements only")
+                                      "preview images and a coloured point cloud in metres (.ply); default: "
+                                      "print measurements only")
     parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, mps")
 
 
@@ -51,8 +53,23 @@ def depth_preview(depth: np.ndarray) -> np.ndarray:
     return np.where(valid[..., None], colour, 0).astype(np.uint8)
 
 
-def write_outputs(out: Path, stem: str, prediction: DepthPrediction) -> None:
+def depth_point_cloud(depth: np.ndarray, rgb: np.ndarray, intrinsics: Pinhole):
+    """Open3D point cloud of the valid depth pixels: camera-frame points in metres, colours of the image."""
+    import open3d as o3d
+
+    valid = depth > 0
+    cloud = o3d.geometry.PointCloud()
+    cloud.points = o3d.utility.Vector3dVector(intrinsics.unproject_depth(depth)[valid])
+    cloud.colors = o3d.utility.Vector3dVector(rgb[valid].astype(np.float64) / 255.0)
+    return cloud
+
+
+def write_outputs(out: Path, stem: str, prediction: DepthPrediction, rgb: np.ndarray, intrinsics: Pinhole) -> None:
+    """Depth (PNG, .npy, preview), normals (PNG, preview) and the coloured point cloud `STEM_points.ply`."""
+    from slam_prior.mapping.export import write_point_cloud
+
     write_depth_png(out / f"{stem}_depth.png", prediction.depth, KITTI_DEPTH_SCALE)
+    write_point_cloud(out / f"{stem}_points.ply", depth_point_cloud(prediction.depth, rgb, intrinsics))
     atomic_write(out / f"{stem}_depth.npy", lambda tmp: np.save(tmp, prediction.depth))
     write_rgb(out / f"{stem}_depth_preview.png", depth_preview(prediction.depth))
     if prediction.normal is not None:
@@ -71,21 +88,22 @@ def run(args: argparse.Namespace) -> int:
         path = Path(path)
         rgb = read_rgb(path)
         options = {"fx": args.fx, "fy": args.fy, "cx": args.cx, "cy": args.cy}
-        intrinsics: Pinhole = resolve_intrinsics(options, path.parent, rgb.shape[1], rgb.shape[0])
+        intrinsics, source = resolve_image_intrinsics(options, path, rgb.shape[1], rgb.shape[0])
         prediction = prior.infer(rgb, intrinsics)
         valid = prediction.depth[prediction.depth > 0]
         if valid.size == 0:
             raise SlamPriorError(f"{path}: the prior predicted no valid depth")
-        entry = {"image": str(path), "depth_median_m": float(np.median(valid)),
+        entry = {"image": str(path), "fx": intrinsics.fx, "intrinsics_from": source,
+                 "depth_median_m": float(np.median(valid)),
                  "depth_range_m": [float(valid.min()), float(valid.max())], "measurements": []}
         print(f"{path.name}: median depth {entry['depth_median_m']:.2f} m "
-              f"(range {valid.min():.2f}–{valid.max():.2f} m)")
+              f"(range {valid.min():.2f}–{valid.max():.2f} m; fx {intrinsics.fx:.1f} px from {source})")
         for a, b in measurements:
             metres = measure_distance(prediction.depth, intrinsics, a, b)
             entry["measurements"].append({"from": a, "to": b, "distance_m": metres})
             print(f"  distance ({a[0]:g}, {a[1]:g}) – ({b[0]:g}, {b[1]:g}): {metres:.3f} m")
         if out is not None:
-            write_outputs(out, path.stem, prediction)
+            write_outputs(out, path.stem, prediction, rgb, intrinsics)
         summary.append(entry)
     if out is not None:
         atomic_write_text(out / "depth_summary.json", json.dumps(summary, indent=2))

@@ -61,3 +61,21 @@ def resolve_intrinsics(options: dict, folder: Path, width: int, height: int) -> 
                        dist=tuple(dist) if isinstance(dist, list | tuple) else dist)
     except SlamPriorError as exc:
         raise SlamPriorError(f"{files[0]}: {exc}") from None
+
+
+def resolve_image_intrinsics(options: dict, image: Path, width: int, height: int) -> tuple[Pinhole, str]:
+    """(intrinsics of one photo, where they came from): options, else an intrinsics file beside it, else its
+    EXIF focal length (principal point at the centre)."""
+    from slam_prior.datasets.exif import focal_from_exif
+
+    if options.get("fx") is not None or any((image.parent / n).is_file() for n in INTRINSICS_FILES):
+        return resolve_intrinsics(options, image.parent, width, height), "options / intrinsics file"
+    found = focal_from_exif(image, width, height)
+    if found is None:
+        raise SlamPriorError(
+            f"{image}: no intrinsics: pass --fx (and --fy --cx --cy) in pixels, put intrinsics.yaml with fx, fy, "
+            "cx, cy beside the image, or use a photo whose EXIF has FocalLengthIn35mmFilm or FocalLength with "
+            "FocalPlaneXResolution"
+        )
+    focal, source = found
+    return Pinhole(focal, focal, (width - 1) / 2, (height - 1) / 2, width, height), f"EXIF {source}"
