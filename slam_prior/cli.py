@@ -14,7 +14,8 @@ import sys
 from slam_prior import __version__
 from slam_prior.errors import SlamPriorError
 
-COMMANDS = ["run", "depth", "eval", "synth", "train"]  # module names under slam_prior.commands, in --help order
+# module names under slam_prior.commands, in --help order; the command is the name with '-' for '_'
+COMMANDS = ["run", "depth", "eval", "synth", "train", "export_onnx"]
 
 EXIT_BAD_INPUT = 2
 
@@ -33,7 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module in _load_commands().items():
-        command_parser = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        command = name.replace("_", "-")
+        command_parser = sub.add_parser(command, help=module.HELP, description=module.HELP)
         module.add_arguments(command_parser)
         command_parser.set_defaults(_run=module.run)
     return parser

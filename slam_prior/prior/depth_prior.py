@@ -79,9 +79,20 @@ class DepthPrior:
         return cls.from_checkpoint(ASSETS / PRETRAINED[name], device=device, precision=precision)
 
     @classmethod
+    def from_onnx(cls, path: str | Path, threads: int | None = None) -> DepthPrior:
+        """A network exported by `slam-prior export-onnx`, run by onnxruntime on the CPU (float32) with the
+        same recipe as the torch model."""
+        from slam_prior.prior.onnx_export import OnnxNetwork
+
+        network = OnnxNetwork(path, threads)
+        return cls(network, network.metadata, "cpu", precision="fp32")
+
+    @classmethod
     def load(cls, spec: str | Path, device: str | torch.device = "cpu", precision: str = "auto") -> DepthPrior:
-        """A checkpoint file (official Metric3D v2 .pth or ours) or the name of a shipped model."""
+        """A checkpoint file (official Metric3D v2 .pth, ours, or an exported .onnx) or a model name."""
         path = Path(spec)
+        if path.suffix == ".onnx":
+            return cls.from_onnx(path)
         if path.suffix in (".pth", ".pt", ".ckpt") or path.exists():
             if not path.is_file():
                 raise SlamPriorError(f"{path}: checkpoint file not found")
