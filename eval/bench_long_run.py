@@ -166,11 +166,12 @@ def main() -> None:
     parser.add_argument("--priors", nargs="+", default=["noisy-gt", "none"])
     parser.add_argument("--out", type=Path, default=ROOT / "eval" / "results" / "long_run.md")
     parser.add_argument("--run-args", default="", help="extra arguments for slam-prior run, one string")
+    parser.add_argument("--tag", default="", help="suffix of the run folders (runs/long_run_FRAMES_SEED_PRIOR_TAG)")
     args = parser.parse_args()
     data = render(args.frames, args.seed)
     records = []
     for prior in args.priors:
-        out = ROOT / "runs" / f"long_run_{args.frames}_{args.seed}_{prior}"
+        out = ROOT / "runs" / "_".join(filter(None, ["long_run", str(args.frames), str(args.seed), prior, args.tag]))
         records.append(run_once(data, prior, out, args.run_args.split()))
         print(json.dumps({k: v for k, v in records[-1].items() if k not in ("samples", "log_tail")}, indent=1))
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -157,6 +157,10 @@ def test_keyframe_depths_are_made_on_access_from_the_ba_inverse_depths():
     assert first[-1, -1] == pytest.approx(2.0) and first[0, 0] == pytest.approx(4.0)
     assert np.all(depths[1] == 0)  # below min_disp: invalid
     assert np.array_equal(np.asarray(depths)[0], first)
+    supported = np.ones((2, 3, 4), bool)
+    supported[0, :, 2:] = False  # nothing measured the right half (e.g. the sky): not a depth for the map
+    masked = KeyframeDepths(disps, size=(8, 6), min_disp=1e-4, supported=supported)[0]
+    assert np.all(masked[:, 5:] == 0) and np.array_equal(masked[:, :3], first[:, :3])
 
 
 def test_interpolation_is_halfway_along_the_geodesic():

@@ -21,14 +21,15 @@ class TSDFMap:
 
     voxel_size: metres; trunc_voxels: truncation distance in voxels; depth_max: depths beyond this
     (metres) are not fused; block_count: initial capacity in blocks of block_resolution³ voxels
-    (the hash map grows as needed); max_blocks: the budget of blocks (20 floats a voxel: 16³-voxel
-    blocks take 80 KiB each, the default 30,000 about 2.4 GiB) — a depth map that would take the map past
-    it is not fused, so a long run cannot exhaust memory in the map.
+    (the hash map grows as needed); max_blocks: the budget of blocks (12 bytes a voxel — float32 TSDF,
+    uint16 weight and colour, as Open3D allows — so 16³-voxel blocks take 48 KiB each, the default 60,000
+    about 2.8 GiB): a depth map that would take the map past it is not fused, so a long run cannot exhaust
+    memory in the map.
     """
 
     def __init__(self, voxel_size: float = 0.1, trunc_voxels: float = 4.0, depth_max: float = 40.0,
                  block_resolution: int = 16, block_count: int = 1000, device: str = "CPU:0",
-                 max_blocks: int = 30_000):
+                 max_blocks: int = 60_000):
         if not (np.isfinite(voxel_size) and voxel_size > 0):
             raise SlamPriorError(f"TSDF voxel size must be a positive number of metres, got {voxel_size}")
         if not depth_max > 0:
@@ -39,7 +40,7 @@ class TSDFMap:
         self.device = o3c.Device(device)
         self.grid = o3d.t.geometry.VoxelBlockGrid(
             attr_names=("tsdf", "weight", "color"),
-            attr_dtypes=(o3c.float32, o3c.float32, o3c.float32),
+            attr_dtypes=(o3c.float32, o3c.uint16, o3c.uint16),  # colour stored ×255 in uint16
             attr_channels=((1,), (1,), (3,)),
             voxel_size=self.voxel_size,
             block_resolution=block_resolution,

@@ -67,12 +67,16 @@ class SlamConfig:
 class KeyframeDepths(Sequence):
     """Keyframe z-depths (metres, 0 = invalid) at the working resolution, made on access from the BA
     inverse depths (bilinear in inverse depth): all of them at the working resolution would take 0.5 MB a
-    keyframe, 1 GB for a KITTI-length drive."""
+    keyframe, 1 GB for a KITTI-length drive. `supported` (K, h, w) bool marks the BA pixels whose depth
+    something measured (the prior, when the keyframe has one); the others are invalid, so that the map does
+    not fuse the fill value of pixels nothing constrained (the sky of a drive)."""
 
-    def __init__(self, disps: np.ndarray, size: tuple[int, int], min_disp: float):
+    def __init__(self, disps: np.ndarray, size: tuple[int, int], min_disp: float,
+                 supported: np.ndarray | None = None):
         self.disps = np.ascontiguousarray(disps, dtype=np.float32)  # (K, h, w) at the BA resolution
         self.size = size  # (W, H) working resolution
         self.min_disp = min_disp
+        self.supported = supported
 
     def __len__(self) -> int:
         return len(self.disps)
@@ -82,6 +86,9 @@ class KeyframeDepths(Sequence):
             raise TypeError("KeyframeDepths: index one keyframe at a time, or np.asarray() for all")
         disp = cv2.resize(self.disps[k], self.size, interpolation=cv2.INTER_LINEAR)
         good = disp > self.min_disp
+        if self.supported is not None:
+            support = cv2.resize(self.supported[k].astype(np.float32), self.size, interpolation=cv2.INTER_LINEAR)
+            good &= support > 0.5
         out = np.zeros(disp.shape, dtype=np.float32)
         out[good] = 1.0 / disp[good]
         return out
@@ -290,5 +297,8 @@ class SlamSystem:
         )
 
     def _keyframe_depths(self) -> KeyframeDepths:
-        return KeyframeDepths(self.buffer.disps[: self.buffer.count].numpy(), self.camera.size,
-                              self.config.ba.min_disp)
+        n = self.buffer.count
+        prior_valid = (self.buffer.prior[:n] > 0).numpy()
+        has_prior = prior_valid.any(axis=(1, 2), keepdims=True)
+        supported = prior_valid | ~has_prior  # keyframes without a prior: every pixel (monocular)
+        return KeyframeDepths(self.buffer.disps[:n].numpy(), self.camera.size, self.config.ba.min_disp, supported)
