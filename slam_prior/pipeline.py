@@ -218,8 +218,8 @@ def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | 
         return None
     try:
         tsdf = keyframe_map(summary, frames, voxel_size)
-        logger.info("map: mesh from %d blocks of %.3f m voxels (%d keyframes fused, %d over the block budget)",
-                    tsdf.block_count, tsdf.voxel_size, tsdf.n_integrated, tsdf.n_over_budget)
+        logger.info("map: mesh from %d blocks of %.3f m voxels in %d part(s) (%d keyframes fused)",
+                    tsdf.total_blocks, tsdf.voxel_size, tsdf.parts, tsdf.n_integrated)
         mesh = tsdf.extract_mesh()
         if len(mesh.vertices) == 0:
             logger.warning("map: no surface was fused (no valid keyframe depth in range); no map written")

@@ -140,17 +140,24 @@ def test_reconstruction_against_a_mesh_uses_surface_distances_and_crops_the_trut
     assert result.recall > 0.9 and result.completeness < 0.05
 
 
-def test_block_budget_stops_fusion_instead_of_growing_without_bound():
+def test_a_full_part_is_extracted_and_fusion_goes_on_in_a_new_one():
     depths = [sphere_depth(T) for T in POSES]
-    unbounded = TSDFMap(voxel_size=0.05)
+    whole = TSDFMap(voxel_size=0.05)
     for depth, T in zip(depths, POSES, strict=True):
-        unbounded.integrate(depth, None, K, T)
+        whole.integrate(depth, None, K, T)
     first = TSDFMap(voxel_size=0.05)
-    first.integrate(depths[0], None, K, POSES[0])
-    budget = first.block_count + 1  # room for the first view and hardly anything more
-    assert unbounded.block_count > budget
-    bounded = TSDFMap(voxel_size=0.05, max_blocks=budget)
+    for depth, T in zip(depths[:3], POSES[:3], strict=True):
+        first.integrate(depth, None, K, T)
+    budget = first.block_count  # room for about three views (a surface needs two to pass the weight threshold)
+    assert whole.block_count > budget
+    parted = TSDFMap(voxel_size=0.05, max_blocks=budget)
     for depth, T in zip(depths, POSES, strict=True):
-        bounded.integrate(depth, None, K, T)
-    assert bounded.block_count <= budget and bounded.n_integrated >= 1 and bounded.n_over_budget >= 1
-    assert bounded.n_integrated + bounded.n_over_budget == len(POSES)
+        parted.integrate(depth, None, K, T)
+        assert parted.block_count <= budget
+    assert parted.n_integrated == len(POSES) and parted.parts > 1 and parted.total_blocks >= whole.block_count
+    points = np.asarray(parted.extract_mesh().vertices)  # the union of the parts: still the sphere
+    assert len(points) >= len(whole.extract_mesh().vertices)
+    assert np.median(np.abs(np.linalg.norm(points - CENTRE, axis=1) - RADIUS)) < 0.05
+    assert len(parted.extract_point_cloud().points) >= len(whole.extract_point_cloud().points)
+    with pytest.raises(SlamPriorError, match="max_blocks"):
+        TSDFMap(max_blocks=40_000)  # one grid that large crashes Open3D's extraction

@@ -1,6 +1,13 @@
-"""TSDF fusion of metric depth maps into a voxel block grid (Open3D), with mesh, point cloud and
-raycast extraction. Units: metres; poses camera-to-world T_wc (Open3D wants world-to-camera, converted
-here only)."""
+"""TSDF fusion of metric depth maps into voxel block grids (Open3D), with mesh, point cloud and raycast
+extraction. Units: metres; poses camera-to-world T_wc (Open3D wants world-to-camera, converted here only).
+
+A long run's map is fused in parts: when a depth map would take the current grid past its block budget,
+that grid's mesh and point cloud are extracted, the grid is freed and a new one continues. So the TSDF in
+memory stays bounded however long the run is, and the extracted surface grows with the surface mapped.
+The budget also keeps each grid below the size at which Open3D's extraction crashes: with 16³-voxel blocks
+`extract_triangle_mesh` dies with a segmentation fault beyond about 32,768 blocks (measured with Open3D
+0.19: 30,704 blocks extract, 36,626 crash, whatever the attribute types and the vertex estimate).
+"""
 
 from __future__ import annotations
 
@@ -15,46 +22,65 @@ from slam_prior.errors import SlamPriorError
 
 log = logging.getLogger(__name__)
 
+MAX_GRID_VOXELS = 30_000 * 16**3  # per grid: below the extraction crash (32,768 blocks of 16³)
+
 
 class TSDFMap:
-    """A truncated signed distance field with colour.
+    """A truncated signed distance field with colour, fused in parts of at most `max_blocks` blocks.
 
     voxel_size: metres; trunc_voxels: truncation distance in voxels; depth_max: depths beyond this
-    (metres) are not fused; block_count: initial capacity in blocks of block_resolution³ voxels
-    (the hash map grows as needed); max_blocks: the budget of blocks (12 bytes a voxel — float32 TSDF,
-    uint16 weight and colour, as Open3D allows — so 16³-voxel blocks take 48 KiB each, the default 60,000
-    about 2.8 GiB): a depth map that would take the map past it is not fused, so a long run cannot exhaust
-    memory in the map.
+    (metres) are not fused; block_count: initial capacity in blocks of block_resolution³ voxels (a grid
+    grows as needed); max_blocks: blocks of one part (12 bytes a voxel — float32 TSDF, uint16 weight and
+    colour — so a part of 30,000 16³-voxel blocks takes about 1.4 GiB); at most MAX_GRID_VOXELS voxels.
     """
 
     def __init__(self, voxel_size: float = 0.1, trunc_voxels: float = 4.0, depth_max: float = 40.0,
                  block_resolution: int = 16, block_count: int = 1000, device: str = "CPU:0",
-                 max_blocks: int = 60_000):
+                 max_blocks: int = 30_000):
         if not (np.isfinite(voxel_size) and voxel_size > 0):
             raise SlamPriorError(f"TSDF voxel size must be a positive number of metres, got {voxel_size}")
         if not depth_max > 0:
             raise SlamPriorError(f"TSDF depth_max must be positive, got {depth_max}")
+        limit = MAX_GRID_VOXELS // block_resolution**3
+        if not 1 <= max_blocks <= limit:
+            raise SlamPriorError(f"TSDF max_blocks must be in 1..{limit} for {block_resolution}³-voxel blocks "
+                                 f"(larger grids crash Open3D's mesh extraction), got {max_blocks}")
         self.voxel_size = float(voxel_size)
         self.trunc_voxels = float(trunc_voxels)
         self.depth_max = float(depth_max)
         self.device = o3c.Device(device)
-        self.grid = o3d.t.geometry.VoxelBlockGrid(
+        self.block_resolution = int(block_resolution)
+        self.initial_blocks = int(block_count)
+        self.max_blocks = int(max_blocks)
+        self.n_integrated = 0  # depth maps fused, all parts
+        self._closed: list[tuple[o3d.geometry.TriangleMesh, o3d.geometry.PointCloud, int]] = []  # extracted
+        self._part_integrated = 0
+        self.grid = self._new_grid()
+
+    def _new_grid(self) -> o3d.t.geometry.VoxelBlockGrid:
+        return o3d.t.geometry.VoxelBlockGrid(
             attr_names=("tsdf", "weight", "color"),
             attr_dtypes=(o3c.float32, o3c.uint16, o3c.uint16),  # colour stored ×255 in uint16
             attr_channels=((1,), (1,), (3,)),
             voxel_size=self.voxel_size,
-            block_resolution=block_resolution,
-            block_count=block_count,
+            block_resolution=self.block_resolution,
+            block_count=self.initial_blocks,
             device=self.device,
         )
-        self.max_blocks = int(max_blocks)
-        self.n_integrated = 0
-        self.n_over_budget = 0
 
     @property
     def block_count(self) -> int:
-        """Blocks allocated so far."""
+        """Blocks of the current part."""
         return int(self.grid.hashmap().size())
+
+    @property
+    def total_blocks(self) -> int:
+        """Blocks of all parts."""
+        return self.block_count + sum(blocks for _, _, blocks in self._closed)
+
+    @property
+    def parts(self) -> int:
+        return len(self._closed) + 1
 
     def _camera(self, intrinsics: Pinhole, T_wc: np.ndarray) -> tuple[o3c.Tensor, o3c.Tensor]:
         T_wc = np.asarray(T_wc, dtype=np.float64)
@@ -85,35 +111,66 @@ class TSDFMap:
         intrinsic, extrinsic = self._camera(intrinsics, T_wc)
         depth_image = o3d.t.geometry.Image(o3c.Tensor(depth[..., None], device=self.device))
         color_image = o3d.t.geometry.Image(o3c.Tensor(color, device=self.device))
-        blocks = self.grid.compute_unique_block_coordinates(
-            depth_image, intrinsic, extrinsic, 1.0, self.depth_max, self.trunc_voxels
-        )
-        if self.block_count + len(blocks) > self.max_blocks:  # an upper bound: some blocks exist already
-            if self.n_over_budget == 0:
-                log.warning("TSDF: the block budget (%d) is reached; further depth maps are not fused "
-                            "(raise max_blocks or the voxel size)", self.max_blocks)
-            self.n_over_budget += 1
-            return
+        blocks = self._touched(depth_image, intrinsic, extrinsic)
+        if self._part_integrated and self.block_count + self._new_blocks(blocks) > self.max_blocks:
+            self._close_part()
+            blocks = self._touched(depth_image, intrinsic, extrinsic)
         self.grid.integrate(blocks, depth_image, color_image, intrinsic, extrinsic, 1.0, self.depth_max,
                             self.trunc_voxels)
         self.n_integrated += 1
+        self._part_integrated += 1
 
-    def extract_mesh(self, weight_threshold: float = 1.0) -> o3d.geometry.TriangleMesh:
-        """Marching-cubes mesh (legacy Open3D), vertex colours in [0, 1], world frame."""
-        if self.n_integrated == 0:
+    def _touched(self, depth_image, intrinsic, extrinsic) -> o3c.Tensor:
+        blocks = self.grid.compute_unique_block_coordinates(depth_image, intrinsic, extrinsic, 1.0, self.depth_max,
+                                                            self.trunc_voxels)
+        if len(blocks) > self.max_blocks:  # one depth map alone over the budget: the part takes what it can
+            log.warning("TSDF: one depth map touches %d blocks, more than a part holds (%d), and is fused only "
+                        "in part; raise the voxel size or lower the depth range", len(blocks), self.max_blocks)
+            blocks = blocks[: self.max_blocks]
+        return blocks
+
+    def _new_blocks(self, blocks: o3c.Tensor) -> int:
+        """How many of `blocks` the current grid does not hold yet."""
+        _, found = self.grid.hashmap().find(blocks)
+        return int(len(blocks) - found.to(o3c.int64).sum().item())
+
+    def _close_part(self) -> None:
+        """Extract the current grid's surface, free it and start an empty grid."""
+        log.info("TSDF: part %d full (%d blocks, %d depth maps): extracted, a new part continues",
+                 self.parts, self.block_count, self._part_integrated)
+        self._closed.append((self._part_mesh(), self._part_points(), self.block_count))
+        self.grid = self._new_grid()
+        self._part_integrated = 0
+
+    def _part_mesh(self, weight_threshold: float = 1.0) -> o3d.geometry.TriangleMesh:
+        if self._part_integrated == 0:
             return o3d.geometry.TriangleMesh()
-        mesh = self.grid.extract_triangle_mesh(weight_threshold=weight_threshold).to_legacy()
-        mesh.compute_vertex_normals()
-        return mesh
+        return self.grid.extract_triangle_mesh(weight_threshold=weight_threshold).to_legacy()
 
-    def extract_point_cloud(self, weight_threshold: float = 1.0) -> o3d.geometry.PointCloud:
-        """Zero-crossing points of the TSDF (legacy Open3D), world frame."""
-        if self.n_integrated == 0:
+    def _part_points(self, weight_threshold: float = 1.0) -> o3d.geometry.PointCloud:
+        if self._part_integrated == 0:
             return o3d.geometry.PointCloud()
         return self.grid.extract_point_cloud(weight_threshold=weight_threshold).to_legacy()
 
+    def extract_mesh(self, weight_threshold: float = 1.0) -> o3d.geometry.TriangleMesh:
+        """Marching-cubes mesh of all parts (legacy Open3D), vertex colours in [0, 1], world frame."""
+        mesh = o3d.geometry.TriangleMesh()
+        for part, _, _ in self._closed:
+            mesh += part
+        mesh += self._part_mesh(weight_threshold)
+        if len(mesh.vertices):
+            mesh.compute_vertex_normals()
+        return mesh
+
+    def extract_point_cloud(self, weight_threshold: float = 1.0) -> o3d.geometry.PointCloud:
+        """Zero-crossing points of the TSDF of all parts (legacy Open3D), world frame."""
+        cloud = o3d.geometry.PointCloud()
+        for _, part, _ in self._closed:
+            cloud += part
+        return cloud + self._part_points(weight_threshold)
+
     def raycast_depth(self, intrinsics: Pinhole, T_wc: np.ndarray) -> np.ndarray:
-        """Render the map's z-depth (H×W float32 m, 0 = no surface) seen from T_wc."""
+        """Render the current part's z-depth (H×W float32 m, 0 = no surface) seen from T_wc."""
         intrinsic, extrinsic = self._camera(intrinsics, T_wc)
         blocks = self.grid.hashmap().key_tensor()
         result = self.grid.ray_cast(blocks, intrinsic, extrinsic, intrinsics.width, intrinsics.height,
