@@ -25,11 +25,12 @@ import torch
 from slam_prior.evaluation.report import machine_description
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.images import read_rgb
+from slam_prior.io.shared_data import shared_dir
 from slam_prior.prior import DepthPrior, build_model
 from slam_prior.prior.checkpoint import OFFICIAL_METADATA
 from slam_prior.prior.device import autocast
 
-KITTI_FRAME = Path(__file__).resolve().parents[2] / "shared/data/real/kitti_demo/rgb/0000000005.png"
+KITTI_FRAME = shared_dir() / "data/real/kitti_demo/rgb/0000000005.png"
 KITTI_K = (707.0493, 707.0493, 604.0814, 180.5066)
 
 

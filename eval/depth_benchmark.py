@@ -30,9 +30,10 @@ from slam_prior.evaluation.normal import normal_metrics
 from slam_prior.evaluation.report import markdown_header, write_json
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.images import read_depth_png, read_rgb
+from slam_prior.io.shared_data import shared_dir
 from slam_prior.types import Frame
 
-REAL_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
+REAL_ROOT = shared_dir() / "data" / "real"
 REAL_SETS = {"kitti": ("kitti_demo", "garg"), "nyu": ("nyu_demo", "eigen")}  # folder, usual crop
 
 DEPTH_COLUMNS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "delta1", "delta2", "delta3", "silog")

@@ -20,10 +20,11 @@ import torch
 from slam_prior.camera import Pinhole
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.images import read_rgb
+from slam_prior.io.shared_data import shared_dir
 from slam_prior.prior import DepthPrior, recipe
 from slam_prior.prior.checkpoint import model_from_official
 
-METRIC3D = Path(__file__).resolve().parents[2] / "shared" / "metric3d"
+METRIC3D = shared_dir() / "metric3d"
 KITTI_RGB = METRIC3D.parent / "data" / "real" / "kitti_demo" / "rgb" / "0000000005.png"
 KITTI_K = (707.0493, 707.0493, 604.0814, 180.5066)
 

@@ -4,7 +4,9 @@ from pathlib import Path
 
 import pytest
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+from slam_prior.io.shared_data import shared_dir as shared_data_dir
+
+SHARED = shared_data_dir()
 
 
 @pytest.fixture(scope="session")

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
 
 import pytest
 import torch
 
-METRIC3D = Path(__file__).resolve().parents[2] / "shared" / "metric3d"
+from slam_prior.io.shared_data import shared_dir
+
+METRIC3D = shared_dir() / "metric3d"
 
 
 def golden_weights_module():
