@@ -178,8 +178,9 @@ def evaluate_run(summary: RunSummary, alignment: str, mesh=None, gt_mesh_path: P
         # the mesh is in the first camera's frame, the alignment in that of the first frame with ground truth
         to_first_gt = np.linalg.inv(summary.trajectory.poses[summary.gt_frames[0]])
         vertices = np.asarray(mesh.vertices) @ to_first_gt[:3, :3].T + to_first_gt[:3, 3]
-        aligned = o3d.geometry.TriangleMesh(mesh)
-        aligned.vertices = o3d.utility.Vector3dVector(a.scale * vertices @ a.rotation.T + a.translation)
+        # geometry only (a copy with colours and normals would double a long run's map in memory)
+        aligned = o3d.geometry.TriangleMesh(
+            o3d.utility.Vector3dVector(a.scale * vertices @ a.rotation.T + a.translation), mesh.triangles)
         truth = o3d.io.read_triangle_mesh(str(gt_mesh_path))
         threshold = RECONSTRUCTION_THRESHOLD_VOXELS * mesh_resolution(aligned)
         metrics["reconstruction"] = reconstruction_metrics(aligned, truth, threshold=threshold,
@@ -220,6 +221,7 @@ def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | 
         tsdf = keyframe_map(summary, frames, voxel_size)
         logger.info("map: mesh from %d blocks of %.3f m voxels in %d part(s) (%d keyframes fused)",
                     tsdf.total_blocks, tsdf.voxel_size, tsdf.parts, tsdf.n_integrated)
+        tsdf.finish()  # free the last TSDF part: from here on the map is its mesh
         mesh = tsdf.extract_mesh()
         if len(mesh.vertices) == 0:
             logger.warning("map: no surface was fused (no valid keyframe depth in range); no map written")

@@ -159,5 +159,8 @@ def test_a_full_part_is_extracted_and_fusion_goes_on_in_a_new_one():
     assert len(points) >= len(whole.extract_mesh().vertices)
     assert np.median(np.abs(np.linalg.norm(points - CENTRE, axis=1) - RADIUS)) < 0.05
     assert len(parted.extract_point_cloud().points) >= len(whole.extract_point_cloud().points)
+    before = len(parted.extract_mesh().vertices)
+    parted.finish()  # the last part's TSDF is freed; the mesh is what remains of the map
+    assert parted.block_count == 0 and len(parted.extract_mesh().vertices) == before
     with pytest.raises(SlamPriorError, match="max_blocks"):
         TSDFMap(max_blocks=40_000)  # one grid that large crashes Open3D's extraction

@@ -2,8 +2,9 @@
 extraction. Units: metres; poses camera-to-world T_wc (Open3D wants world-to-camera, converted here only).
 
 A long run's map is fused in parts: when a depth map would take the current grid past its block budget,
-that grid's mesh and point cloud are extracted, the grid is freed and a new one continues. So the TSDF in
-memory stays bounded however long the run is, and the extracted surface grows with the surface mapped.
+that grid's mesh is extracted and appended to the map's surface, the grid is freed and a new one
+continues. So the TSDF in memory stays bounded however long the run is, and the extracted surface grows
+with the surface mapped.
 The budget also keeps each grid below the size at which Open3D's extraction crashes: with 16³-voxel blocks
 `extract_triangle_mesh` dies with a segmentation fault beyond about 32,768 blocks (measured with Open3D
 0.19: 30,704 blocks extract, 36,626 crash, whatever the attribute types and the vertex estimate).
@@ -31,12 +32,13 @@ class TSDFMap:
     voxel_size: metres; trunc_voxels: truncation distance in voxels; depth_max: depths beyond this
     (metres) are not fused; block_count: initial capacity in blocks of block_resolution³ voxels (a grid
     grows as needed); max_blocks: blocks of one part (12 bytes a voxel — float32 TSDF, uint16 weight and
-    colour — so a part of 30,000 16³-voxel blocks takes about 1.4 GiB); at most MAX_GRID_VOXELS voxels.
+    colour — so a part of 30,000 16³-voxel blocks takes about 1.4 GiB); at most MAX_GRID_VOXELS voxels;
+    weight_threshold: the fused weight (number of depth maps) a voxel needs to be extracted.
     """
 
     def __init__(self, voxel_size: float = 0.1, trunc_voxels: float = 4.0, depth_max: float = 40.0,
                  block_resolution: int = 16, block_count: int = 1000, device: str = "CPU:0",
-                 max_blocks: int = 30_000):
+                 max_blocks: int = 30_000, weight_threshold: float = 1.0):
         if not (np.isfinite(voxel_size) and voxel_size > 0):
             raise SlamPriorError(f"TSDF voxel size must be a positive number of metres, got {voxel_size}")
         if not depth_max > 0:
@@ -52,8 +54,10 @@ class TSDFMap:
         self.block_resolution = int(block_resolution)
         self.initial_blocks = int(block_count)
         self.max_blocks = int(max_blocks)
+        self.weight_threshold = float(weight_threshold)  # voxels of less weight are not part of the surface
         self.n_integrated = 0  # depth maps fused, all parts
-        self._closed: list[tuple[o3d.geometry.TriangleMesh, o3d.geometry.PointCloud, int]] = []  # extracted
+        self._surface = o3d.geometry.TriangleMesh()  # the extracted meshes of the closed parts, appended
+        self._closed_blocks: list[int] = []
         self._part_integrated = 0
         self.grid = self._new_grid()
 
@@ -76,11 +80,12 @@ class TSDFMap:
     @property
     def total_blocks(self) -> int:
         """Blocks of all parts."""
-        return self.block_count + sum(blocks for _, _, blocks in self._closed)
+        return self.block_count + sum(self._closed_blocks)
 
     @property
     def parts(self) -> int:
-        return len(self._closed) + 1
+        """Parts with fused depth maps."""
+        return len(self._closed_blocks) + (self._part_integrated > 0)
 
     def _camera(self, intrinsics: Pinhole, T_wc: np.ndarray) -> tuple[o3c.Tensor, o3c.Tensor]:
         T_wc = np.asarray(T_wc, dtype=np.float64)
@@ -135,39 +140,44 @@ class TSDFMap:
         return int(len(blocks) - found.to(o3c.int64).sum().item())
 
     def _close_part(self) -> None:
-        """Extract the current grid's surface, free it and start an empty grid."""
-        log.info("TSDF: part %d full (%d blocks, %d depth maps): extracted, a new part continues",
-                 self.parts, self.block_count, self._part_integrated)
-        self._closed.append((self._part_mesh(), self._part_points(), self.block_count))
+        """Append the current grid's mesh to the surface, free the grid and start an empty one."""
+        if self._part_integrated == 0:
+            return
+        log.info("TSDF: part %d closed (%d blocks, %d depth maps)", len(self._closed_blocks) + 1, self.block_count,
+                 self._part_integrated)
+        self._surface += self.grid.extract_triangle_mesh(weight_threshold=self.weight_threshold).to_legacy()
+        self._closed_blocks.append(self.block_count)
         self.grid = self._new_grid()
         self._part_integrated = 0
 
-    def _part_mesh(self, weight_threshold: float = 1.0) -> o3d.geometry.TriangleMesh:
-        if self._part_integrated == 0:
-            return o3d.geometry.TriangleMesh()
-        return self.grid.extract_triangle_mesh(weight_threshold=weight_threshold).to_legacy()
+    def finish(self) -> None:
+        """Close the current part: its TSDF is freed and its surface joins the mesh. Before extracting a long
+        run's map this leaves only the mesh in memory; raycasting then sees only later parts."""
+        self._close_part()
 
-    def _part_points(self, weight_threshold: float = 1.0) -> o3d.geometry.PointCloud:
-        if self._part_integrated == 0:
-            return o3d.geometry.PointCloud()
-        return self.grid.extract_point_cloud(weight_threshold=weight_threshold).to_legacy()
-
-    def extract_mesh(self, weight_threshold: float = 1.0) -> o3d.geometry.TriangleMesh:
-        """Marching-cubes mesh of all parts (legacy Open3D), vertex colours in [0, 1], world frame."""
-        mesh = o3d.geometry.TriangleMesh()
-        for part, _, _ in self._closed:
-            mesh += part
-        mesh += self._part_mesh(weight_threshold)
-        if len(mesh.vertices):
+    def extract_mesh(self) -> o3d.geometry.TriangleMesh:
+        """The marching-cubes mesh of all parts (legacy Open3D, world frame, vertex colours in [0, 1], vertex
+        normals). After `finish()` (or with one part) no copy of the closed parts is made."""
+        current = (self.grid.extract_triangle_mesh(weight_threshold=self.weight_threshold).to_legacy()
+                   if self._part_integrated else None)
+        if current is None:
+            mesh = self._surface
+        elif len(self._surface.vertices) == 0:
+            mesh = current
+        else:
+            mesh = self._surface + current
+        if len(mesh.vertices) and not mesh.has_vertex_normals():
             mesh.compute_vertex_normals()
         return mesh
 
-    def extract_point_cloud(self, weight_threshold: float = 1.0) -> o3d.geometry.PointCloud:
-        """Zero-crossing points of the TSDF of all parts (legacy Open3D), world frame."""
-        cloud = o3d.geometry.PointCloud()
-        for _, part, _ in self._closed:
-            cloud += part
-        return cloud + self._part_points(weight_threshold)
+    def extract_point_cloud(self) -> o3d.geometry.PointCloud:
+        """The mesh vertices as a point cloud with colours and normals: the TSDF's zero crossings (world
+        frame); taken from the mesh so that the map is not extracted twice."""
+        mesh = self.extract_mesh()
+        cloud = o3d.geometry.PointCloud(mesh.vertices)
+        cloud.colors = mesh.vertex_colors
+        cloud.normals = mesh.vertex_normals
+        return cloud
 
     def raycast_depth(self, intrinsics: Pinhole, T_wc: np.ndarray) -> np.ndarray:
         """Render the current part's z-depth (H×W float32 m, 0 = no surface) seen from T_wc."""
