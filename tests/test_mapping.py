@@ -107,7 +107,8 @@ def test_bad_inputs():
     with pytest.raises(SlamPriorError, match="finite 4×4"):
         tsdf.integrate(np.ones((120, 160), np.float32), None, K, np.full((4, 4), np.nan))
     tsdf.integrate(np.full((120, 160), np.nan, np.float32), None, K, np.eye(4))  # nothing valid: skipped
-    assert tsdf.n_integrated == 0 and len(tsdf.extract_mesh().vertices) == 0
+    tsdf.integrate(np.full((120, 160), 50.0, np.float32), None, K, np.eye(4))  # all beyond depth_max (40 m)
+    assert tsdf.n_integrated == 0 and tsdf.n_skipped == 2 and len(tsdf.extract_mesh().vertices) == 0
     with pytest.raises(SlamPriorError, match="empty estimate"):
         reconstruction_metrics(np.zeros((0, 3)), np.zeros((5, 3)))
 

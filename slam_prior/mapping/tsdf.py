@@ -56,6 +56,7 @@ class TSDFMap:
         self.max_blocks = int(max_blocks)
         self.weight_threshold = float(weight_threshold)  # voxels of less weight are not part of the surface
         self.n_integrated = 0  # depth maps fused, all parts
+        self.n_skipped = 0  # depth maps with nothing to fuse (no valid depth in range, or none Open3D could place)
         self._surface = o3d.geometry.TriangleMesh()  # the extracted meshes of the closed parts, appended
         self._closed_blocks: list[int] = []
         self._part_integrated = 0
@@ -103,9 +104,10 @@ class TSDFMap:
                 f"TSDF: depth is {depth.shape[1]}×{depth.shape[0]} but the intrinsics are for "
                 f"{intrinsics.width}×{intrinsics.height}"
             )
-        depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
-        if not np.any(depth > 0):
-            log.debug("TSDF: skipping a depth map with no valid pixel")
+        depth = np.where(np.isfinite(depth) & (depth > 0) & (depth <= self.depth_max), depth, 0.0).astype(np.float32)
+        if not np.any(depth > 0):  # e.g. a monocular keyframe whose scale drifted beyond the map's range
+            log.debug("TSDF: skipping a depth map with no valid pixel within %.3g", self.depth_max)
+            self.n_skipped += 1
             return
         if rgb is None:
             color = np.full(depth.shape + (3,), 0.7, np.float32)
@@ -117,6 +119,9 @@ class TSDFMap:
         depth_image = o3d.t.geometry.Image(o3c.Tensor(depth[..., None], device=self.device))
         color_image = o3d.t.geometry.Image(o3c.Tensor(color, device=self.device))
         blocks = self._touched(depth_image, intrinsic, extrinsic)
+        if blocks is None:
+            self.n_skipped += 1
+            return
         if self._part_integrated and self.block_count + self._new_blocks(blocks) > self.max_blocks:
             self._close_part()
             blocks = self._touched(depth_image, intrinsic, extrinsic)
@@ -125,9 +130,13 @@ class TSDFMap:
         self.n_integrated += 1
         self._part_integrated += 1
 
-    def _touched(self, depth_image, intrinsic, extrinsic) -> o3c.Tensor:
-        blocks = self.grid.compute_unique_block_coordinates(depth_image, intrinsic, extrinsic, 1.0, self.depth_max,
-                                                            self.trunc_voxels)
+    def _touched(self, depth_image, intrinsic, extrinsic) -> o3c.Tensor | None:
+        try:
+            blocks = self.grid.compute_unique_block_coordinates(depth_image, intrinsic, extrinsic, 1.0,
+                                                                self.depth_max, self.trunc_voxels)
+        except RuntimeError as exc:  # Open3D: "No block is touched in TSDF volume"
+            log.debug("TSDF: skipping a depth map Open3D cannot place (%s)", exc)
+            return None
         if len(blocks) > self.max_blocks:  # one depth map alone over the budget: the part takes what it can
             log.warning("TSDF: one depth map touches %d blocks, more than a part holds (%d), and is fused only "
                         "in part; raise the voxel size or lower the depth range", len(blocks), self.max_blocks)
