@@ -13,9 +13,9 @@ def test_help_lists_the_commands(capsys):
     except SystemExit as exit_:
         assert exit_.code == 0
     out = capsys.readouterr().out
-    assert set(COMMANDS) == {"run", "depth", "eval", "synth", "train"}
+    assert set(COMMANDS) == {"run", "depth", "eval", "synth", "train", "export_onnx"}
     for name in COMMANDS:
-        assert f"    {name} " in out
+        assert f"    {name.replace('_', '-')} " in out
 
 
 def test_bad_input_is_one_line_and_exit_code_2(tmp_path):

@@ -31,12 +31,12 @@ def test_the_shipped_file_is_small_and_named():
     assert path.is_file() and path.stat().st_size < 30 * 2**20
 
 
-# measured on these two frames with the shipped weights (step 2200): AbsRel 0.944 / 0.374, δ1 0.368 / 0.0,
-# median predicted / true depth 2.16 / 0.61 — an early model (see slam_prior/assets/models/tiny_synth.md);
+# measured on these two frames with the shipped weights (step 2500): AbsRel 0.701 / 0.255, δ1 0.241 / 0.218,
+# median predicted / true depth 1.84 / 0.73 — an early model (see slam_prior/assets/models/tiny_synth.md);
 # the bounds sit just outside those values so that a worse model fails
 EXPECTED = [  # (AbsRel below, δ1 above, median ratio range)
-    (1.05, 0.30, (1.9, 2.45)),
-    (0.42, -1.0, (0.53, 0.70)),
+    (0.78, 0.20, (1.65, 2.05)),
+    (0.29, 0.18, (0.66, 0.80)),
 ]
 
 
