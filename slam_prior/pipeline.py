@@ -222,7 +222,7 @@ def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | 
         logger.info("map: mesh from %d blocks of %.3f m voxels in %d part(s) (%d keyframes fused, %d with "
                     "nothing in range)", tsdf.total_blocks, tsdf.voxel_size, tsdf.parts, tsdf.n_integrated,
                     tsdf.n_skipped)
-        tsdf.finish()  # free the last TSDF part: from here on the map is its mesh
+        tsdf.close_part()  # free the last TSDF part: from here on the map is its mesh
         mesh = tsdf.extract_mesh()
         if len(mesh.vertices) == 0:
             logger.warning("map: no surface was fused (no valid keyframe depth in range); no map written")

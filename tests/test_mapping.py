@@ -161,7 +161,7 @@ def test_a_full_part_is_extracted_and_fusion_goes_on_in_a_new_one():
     assert np.median(np.abs(np.linalg.norm(points - CENTRE, axis=1) - RADIUS)) < 0.05
     assert len(parted.extract_point_cloud().points) >= len(whole.extract_point_cloud().points)
     before = len(parted.extract_mesh().vertices)
-    parted.finish()  # the last part's TSDF is freed; the mesh is what remains of the map
+    parted.close_part()  # the last part's TSDF is freed; the mesh is what remains of the map
     assert parted.block_count == 0 and len(parted.extract_mesh().vertices) == before
     with pytest.raises(SlamPriorError, match="max_blocks"):
         TSDFMap(max_blocks=40_000)  # one grid that large crashes Open3D's extraction

@@ -123,8 +123,7 @@ class TSDFMap:
             self.n_skipped += 1
             return
         if self._part_integrated and self.block_count + self._new_blocks(blocks) > self.max_blocks:
-            self._close_part()
-            blocks = self._touched(depth_image, intrinsic, extrinsic)
+            self.close_part()  # the touched blocks come from the depth map alone: still valid in the new grid
         self.grid.integrate(blocks, depth_image, color_image, intrinsic, extrinsic, 1.0, self.depth_max,
                             self.trunc_voxels)
         self.n_integrated += 1
@@ -148,36 +147,33 @@ class TSDFMap:
         _, found = self.grid.hashmap().find(blocks)
         return int(len(blocks) - found.to(o3c.int64).sum().item())
 
-    def _close_part(self) -> None:
-        """Append the current grid's mesh to the surface, free the grid and start an empty one."""
+    def _grid_mesh(self) -> o3d.geometry.TriangleMesh:
+        """The current grid's marching-cubes mesh (legacy) with normals from its triangles; parts share no
+        vertices, so these are the normals of the whole map's mesh too."""
+        mesh = self.grid.extract_triangle_mesh(weight_threshold=self.weight_threshold).to_legacy()
+        if len(mesh.vertices):
+            mesh.compute_vertex_normals()
+        return mesh
+
+    def close_part(self) -> None:
+        """Append the current grid's mesh to the surface, free the grid and start an empty one. Before
+        extracting a long run's map this leaves only the mesh in memory; raycasting sees only later parts."""
         if self._part_integrated == 0:
             return
         log.info("TSDF: part %d closed (%d blocks, %d depth maps)", len(self._closed_blocks) + 1, self.block_count,
                  self._part_integrated)
-        self._surface += self.grid.extract_triangle_mesh(weight_threshold=self.weight_threshold).to_legacy()
+        self._surface += self._grid_mesh()
         self._closed_blocks.append(self.block_count)
         self.grid = self._new_grid()
         self._part_integrated = 0
 
-    def finish(self) -> None:
-        """Close the current part: its TSDF is freed and its surface joins the mesh. Before extracting a long
-        run's map this leaves only the mesh in memory; raycasting then sees only later parts."""
-        self._close_part()
-
     def extract_mesh(self) -> o3d.geometry.TriangleMesh:
         """The marching-cubes mesh of all parts (legacy Open3D, world frame, vertex colours in [0, 1], vertex
-        normals). After `finish()` (or with one part) no copy of the closed parts is made."""
-        current = (self.grid.extract_triangle_mesh(weight_threshold=self.weight_threshold).to_legacy()
-                   if self._part_integrated else None)
-        if current is None:
-            mesh = self._surface
-        elif len(self._surface.vertices) == 0:
-            mesh = current
-        else:
-            mesh = self._surface + current
-        if len(mesh.vertices) and not mesh.has_vertex_normals():
-            mesh.compute_vertex_normals()
-        return mesh
+        normals). After `close_part()` (or with one part) no copy of the closed parts is made."""
+        if self._part_integrated == 0:
+            return self._surface
+        current = self._grid_mesh()
+        return current if len(self._surface.vertices) == 0 else self._surface + current
 
     def extract_point_cloud(self) -> o3d.geometry.PointCloud:
         """The mesh vertices as a point cloud with colours and normals: the TSDF's zero crossings (world

@@ -34,9 +34,6 @@ class Edges:
             return Edges()
         return Edges(self.ii[mask], self.jj[mask], self.target[mask], self.weight[mask])
 
-    def extend(self, other: Edges) -> Edges:
-        return Edges.concat([self, other])
-
     @staticmethod
     def concat(parts: list[Edges]) -> Edges:
         """All edges of `parts` in order, copied once (appending one by one would copy the targets again
@@ -92,7 +89,7 @@ class FactorGraph:
 
     def reactivate(self) -> None:
         """Make every retired edge active again (for the global BA)."""
-        self.active = self.active.extend(self.retired)
+        self.active = Edges.concat([self.active, *(edges for _, edges in self._retired)])
         self._retired = []
 
     def add(self, pairs: list[tuple[int, int]], chunk: int = 256) -> None:
