@@ -6,8 +6,9 @@ convolutional encoder feeding the same RAFT-DPT decoder, for equal wall-clock ti
 
 `train` runs one encoder through slam_prior.train.Trainer (same data, losses, schedule and seed) and
 stops after `--seconds`; `report` writes the markdown table from the runs' history.json files;
-`overfit` fits one fixed batch of un-augmented frames and prints predicted / true median depths, a
-check that the network can learn per-image metric scale at all.
+`overfit` fits one fixed batch of un-augmented frames with each depth state and loss weighting and writes
+the final AbsRel and predicted / true median depths: a check that the network can learn per-image metric
+scale at all.
 scripts/train_tiny.sh runs both encoders side by side (one thread each, so they share the machine alike).
 
 The convolutional encoder exists only for this comparison: the network config has no encoder choice,
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -26,7 +28,7 @@ from torch import nn
 
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.prior import build_model
-from slam_prior.prior.config import ModelConfig
+from slam_prior.prior.config import ModelConfig, get_config
 
 
 class ConvBlock(nn.Module):
@@ -71,8 +73,9 @@ class ConvTokenEncoder(nn.Module):
         return [tokens] * 4, (h, w)
 
 
-def build(encoder: str):
-    model = build_model("tiny")
+def build(encoder: str, depth_state: str | None = None):
+    config = get_config("tiny") if depth_state is None else replace(get_config("tiny"), depth_state=depth_state)
+    model = build_model(config)
     if encoder == "conv":
         model.encoder = ConvTokenEncoder(model.config)
     return model
@@ -96,31 +99,71 @@ def train_one(args: argparse.Namespace) -> None:
     print(json.dumps(record))
 
 
-def overfit(args: argparse.Namespace) -> None:
-    from slam_prior.train.data import ShardDataset, read_index
-    from slam_prior.train.objective import LossSettings, sequence_loss
+OVERFIT_VARIANTS = (  # (depth state, SILog weight, only SILog)
+    ("linear", 1.0, False), ("linear", 1.0, True), ("linear", 10.0, False),
+    ("log", 1.0, False), ("log", 1.0, True), ("log", 10.0, False),
+)
+
+
+def overfit_one(batch: dict, depth_state: str, silog: float, silog_only: bool, args: argparse.Namespace) -> dict:
+    """Fit `batch` for args.steps AdamW steps (bf16 autocast as the trainer); final AbsRel and median ratios."""
+    from dataclasses import replace
+
+    from slam_prior.train.objective import TERMS, LossSettings, sequence_loss
 
     torch.manual_seed(args.seed)
-    clips = read_index(args.shards)[: args.frames]
-    data = ShardDataset(clips, tuple(args.crop))
-    items = [data[i * clips[0]["frames"]] for i in range(len(clips))]  # the first frame of each clip
-    batch = {k: torch.stack([item[k] for item in items]) for k in items[0]}
-    zero = dict.fromkeys(("rpnl", "vnl", "pwn", "normal", "consistency", "confidence"), 0.0)
-    settings = LossSettings(**zero) if args.silog_only else LossSettings()
-    model = build(args.encoder).train()
-    optimizer = torch.optim.AdamW(model.parameters(), args.lr)
-    mask = batch["depth_mask"]
-    truth = " ".join(f"{batch['depth'][i][mask[i]].median():.0f}" for i in range(len(items)))
-    print(f"true median canonical depths: {truth}")
-    for step in range(1, args.steps + 1):
-        outputs = model(batch["image"])
-        loss, terms = sequence_loss(outputs, batch, settings)
+    model = build(args.encoder, depth_state).train()
+    weights = {t: 0.0 for t in TERMS if t != "silog"} if silog_only else {}
+    settings = replace(LossSettings(), silog=silog, **weights)
+    optimizer = torch.optim.AdamW(model.parameters(), args.lr, weight_decay=0.01)
+    mask, truth = batch["depth_mask"], batch["depth"]
+    for step in range(args.steps):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            outputs = model(batch["image"])
+        outputs = {k: [v.float() for v in val] if isinstance(val, list) else val.float() for k, val in outputs.items()}
+        loss, _ = sequence_loss(outputs, batch, settings, torch.Generator().manual_seed(step))
         optimizer.zero_grad()
         loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         optimizer.step()
-        if step % 10 == 0:
-            medians = " ".join(f"{outputs['depth'][i].detach()[mask[i]].median():.0f}" for i in range(len(items)))
-            print(f"step {step}: loss {loss.item():.3f} silog {terms['silog']:.3f} predicted medians: {medians}")
+    depth = outputs["depth"].detach()
+    abs_rel = float(((depth - truth).abs() / truth)[mask].mean())
+    ratios = [float((depth[i] / truth[i])[mask[i]].median()) for i in range(len(depth))]
+    return {"depth_state": depth_state, "silog": silog, "silog_only": silog_only, "abs_rel": abs_rel,
+            "ratios": ratios}
+
+
+def overfit(args: argparse.Namespace) -> None:
+    """The learnability check: can the network fit per-image metric scale on one fixed batch? One row per
+    variant of the depth state and the loss weights, written as a markdown table."""
+    from slam_prior.evaluation.report import markdown_header
+    from slam_prior.train.data import ShardDataset, read_index
+
+    clips = read_index(args.shards)[: args.frames * args.clip_stride : args.clip_stride]
+    data = ShardDataset(clips, tuple(args.crop), input_size=tuple(args.input_size))
+    items = [data[i * clips[0]["frames"]] for i in range(len(clips))]  # the first frame of each clip
+    batch = {k: torch.stack([item[k] for item in items]) for k in items[0]}
+    truth = ", ".join(f"{batch['depth'][i][batch['depth_mask'][i]].median():.1f}" for i in range(len(items)))
+    rows = []
+    for depth_state, silog, silog_only in OVERFIT_VARIANTS:
+        row = overfit_one(batch, depth_state, silog, silog_only, args)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    text = markdown_header("Learnability of metric scale: the tiny network fitting one fixed batch", args.command)
+    text += (f"One batch of {len(items)} un-augmented frames (first frame of every {args.clip_stride}th clip; true "
+             f"median canonical depths {truth} m), crop {args.crop[0]}×{args.crop[1]} in "
+             f"{args.input_size[0]}×{args.input_size[1]}, {args.steps} AdamW steps at lr {args.lr:g}, bf16 autocast, "
+             "grad-norm clip 1, all refinement iterations in the loss, as the trainer does. A network that "
+             "cannot fit four images cannot learn metric depth from thousands.\n\n")
+    text += "| depth state | SILog weight | other terms | final AbsRel | predicted / true median per image |\n"
+    text += "| --- | ---: | --- | ---: | --- |\n"
+    for r in rows:
+        ratios = ", ".join(f"{v:.2f}" for v in r["ratios"])
+        text += (f"| {r['depth_state']} | {r['silog']:g} | {'none' if r['silog_only'] else 'paper weights'} | "
+                 f"{r['abs_rel']:.3f} | {ratios} |\n")
+    text += "\n" + args.note + "\n" if args.note else ""
+    atomic_write_text(args.out, text)
+    print(text)
 
 
 def report(args: argparse.Namespace) -> None:
@@ -165,12 +208,16 @@ def main() -> None:
     o = sub.add_parser("overfit", help="fit one fixed batch (a learnability check)")
     o.add_argument("--encoder", choices=["vit", "conv"], default="vit")
     o.add_argument("--shards", required=True)
-    o.add_argument("--frames", type=int, default=8, help="first frames of this many clips")
+    o.add_argument("--frames", type=int, default=4, help="first frames of this many clips")
+    o.add_argument("--clip-stride", type=int, default=10, help="take every Nth clip (driving and indoor alternate)")
     o.add_argument("--steps", type=int, default=60)
-    o.add_argument("--crop", type=int, nargs=2, default=[112, 168])
-    o.add_argument("--lr", type=float, default=1e-3)
-    o.add_argument("--silog-only", action="store_true", help="only the SILog term")
+    o.add_argument("--crop", type=int, nargs=2, default=[168, 280])
+    o.add_argument("--input-size", type=int, nargs=2, default=[196, 644])
+    o.add_argument("--lr", type=float, default=6e-4)
     o.add_argument("--seed", type=int, default=0)
+    o.add_argument("--command", default="", help="the command, for the header")
+    o.add_argument("--note", default="")
+    o.add_argument("--out", required=True, help="markdown table")
     r = sub.add_parser("report", help="write the markdown table of finished runs")
     r.add_argument("--runs", nargs="+", required=True)
     r.add_argument("--command", required=True, help="the command that made the runs, for the header")

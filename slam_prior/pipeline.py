@@ -132,13 +132,7 @@ def run_slam(
             logger.warning("interrupted after %d of %d frames: finishing those", len(positions), len(frames))
     result = system.terminate()
     trajectory = result.trajectory.relative_to_first()
-    ground_truth = None
-    gt_frames = np.flatnonzero([pose is not None for pose in gt_poses])
-    if len(gt_frames) >= 2:
-        ground_truth = Trajectory(trajectory.timestamps[gt_frames],
-                                  np.stack([gt_poses[i] for i in gt_frames])).relative_to_first()
-        if len(gt_frames) < len(gt_poses):
-            logger.info("ground truth at %d of %d frames: the evaluation uses those", len(gt_frames), len(gt_poses))
+    ground_truth, gt_frames = ground_truth_at(trajectory, gt_poses)
     fps = len(positions) / max(result.stats["track_seconds"], 1e-9)
     logger.info("%d frames, %d keyframes, tracking %.1f frames/s (depth prior excluded), final BA %.1f s",
                 len(positions), len(result.keyframe_indices), fps, result.stats["terminate_seconds"])
@@ -150,6 +144,19 @@ def run_slam(
         out = write_run(out_dir, trajectory, settings)
     return RunSummary(out, result, trajectory, fps, prior_seconds, result.stats["terminate_seconds"],
                       ground_truth, positions, interrupted, gt_frames)
+
+
+def ground_truth_at(trajectory: Trajectory, gt_poses: Sequence[np.ndarray | None]) -> tuple[Trajectory | None,
+                                                                                           np.ndarray]:
+    """(ground truth relative to its first pose, or None with fewer than 2 poses; positions in `trajectory`
+    of the frames that have one) from the per-frame ground-truth poses (None where a frame has none)."""
+    gt_frames = np.flatnonzero([pose is not None for pose in gt_poses])
+    if len(gt_frames) < 2:
+        return None, gt_frames
+    if len(gt_frames) < len(gt_poses):
+        logger.info("ground truth at %d of %d frames: the evaluation uses those", len(gt_frames), len(gt_poses))
+    return Trajectory(trajectory.timestamps[gt_frames],
+                      np.stack([gt_poses[i] for i in gt_frames])).relative_to_first(), gt_frames
 
 
 def keyframe_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None = None) -> TSDFMap:

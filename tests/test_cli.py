@@ -13,7 +13,7 @@ def test_help_lists_the_commands(capsys):
     except SystemExit as exit_:
         assert exit_.code == 0
     out = capsys.readouterr().out
-    assert set(COMMANDS) == {"run", "depth", "eval", "synth", "train", "export_onnx"}
+    assert set(COMMANDS) == {"run", "depth", "eval", "synth", "train", "export_onnx", "droid"}
     for name in COMMANDS:
         assert f"    {name.replace('_', '-')} " in out
 

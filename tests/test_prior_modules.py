@@ -8,9 +8,16 @@ import torch.nn.functional as F
 from prior_support import one_torch_thread  # noqa: F401
 
 from slam_prior.prior import build_model
-from slam_prior.prior.config import CONFIGS
+from slam_prior.prior.config import CONFIGS, ModelConfig
 from slam_prior.prior.reassemble import NearestThreeAndHalf
-from slam_prior.prior.state import clamp_depth, depth_to_state, log_depth_bins, normalize_normal_kappa
+from slam_prior.prior.state import (
+    clamp_depth,
+    depth_from_state,
+    depth_to_state,
+    initial_depth_state,
+    log_depth_bins,
+    normalize_normal_kappa,
+)
 from slam_prior.prior.update import ConvGRU, convex_upsample
 from slam_prior.prior.vit import VisionTransformer
 
@@ -47,6 +54,38 @@ def test_depth_clamp_bounds_match_reference_rounding():
     assert bins.dtype == torch.float32 and bins.shape == (256,)
     np.testing.assert_allclose(bins[[0, -1]].numpy(), [0.1, 200.0], rtol=1e-6)
     np.testing.assert_allclose(np.diff(np.log(bins.double().numpy())), np.log(2000) / 255, rtol=1e-4)
+
+
+def test_log_depth_state_is_relative_and_starts_at_the_geometric_mean_of_the_bins():
+    config = CONFIGS["tiny"]
+    assert config.depth_state == "log"
+    uniform = torch.full((1, config.num_bins, 1, 1), 1.0 / config.num_bins)
+    start = depth_from_state(initial_depth_state(uniform, config), config)
+    np.testing.assert_allclose(float(start), (config.min_depth * config.max_depth) ** 0.5, rtol=1e-5)
+    one_hot = torch.zeros(1, config.num_bins, 1, 1)
+    one_hot[0, 10] = 1.0
+    bins = log_depth_bins(config.min_depth, config.max_depth, config.num_bins)
+    np.testing.assert_allclose(float(depth_from_state(initial_depth_state(one_hot, config), config)), float(bins[10]),
+                               rtol=1e-5)
+    s = torch.log(torch.tensor([2.0, 30.0]) / config.max_depth)
+    np.testing.assert_allclose(depth_from_state(s + 0.1, config).numpy(), np.array([2.0, 30.0]) * np.exp(0.1),
+                               rtol=1e-5)  # one step is the same relative change at any depth
+    far_out = depth_from_state(torch.tensor([-50.0, 3.0]), config)
+    np.testing.assert_allclose(far_out.numpy(), [config.min_depth, config.max_depth], rtol=1e-5)
+
+
+def test_linear_depth_state_is_the_official_one_and_old_configs_read_as_linear():
+    config = CONFIGS["vit_small"]
+    assert config.depth_state == "linear"
+    probabilities = torch.softmax(torch.randn(1, config.num_bins, 2, 3), dim=1)
+    bins = log_depth_bins(config.min_depth, config.max_depth, config.num_bins)
+    expected = (probabilities * bins[None, :, None, None]).sum(dim=1, keepdim=True)
+    s = initial_depth_state(probabilities, config)
+    torch.testing.assert_close(s, depth_to_state(expected, config.max_depth))
+    torch.testing.assert_close(depth_from_state(s, config), expected)
+    saved = CONFIGS["tiny"].to_dict()
+    del saved["depth_state"]  # a checkpoint written before the field existed
+    assert ModelConfig.from_dict(saved).depth_state == "linear"
 
 
 def test_normal_kappa_normalisation():

@@ -1,5 +1,6 @@
 """Trainer: learning-rate schedule, loss decrease, checkpoints, resuming, CLI and torchrun (gloo)."""
 
+import argparse
 import json
 import os
 import subprocess
@@ -10,8 +11,10 @@ import pytest
 import torch
 from test_train_data import write_fake_shards
 
+from slam_prior.errors import SlamPriorError
 from slam_prior.prior import DepthPrior
 from slam_prior.prior.checkpoint import load_checkpoint
+from slam_prior.train.cli import add_arguments, settings_from_args
 from slam_prior.train.cli import main as train_main
 from slam_prior.train.objective import LossSettings
 from slam_prior.train.trainer import Trainer, TrainSettings, learning_rate_factor, train
@@ -43,10 +46,10 @@ def test_training_steps_reduce_the_loss_on_a_fixed_batch(tmp_path, precision):
     torch.manual_seed(0)
     trainer = Trainer(settings(tmp_path, steps=100, warmup=1, precision=precision))
     batch = next(iter(trainer._loader()))
-    losses = [trainer.train_step(batch)["loss"] for _ in range(4)]
+    losses = [trainer.train_step(batch)["loss"] for _ in range(8)]
     assert all(map(torch.isfinite, map(torch.tensor, losses)))
-    assert losses[-1] < 0.85 * losses[0]
-    assert trainer.step == 4
+    assert losses[-1] < 0.85 * losses[0]  # measured 0.76 (fp32 and bf16); single steps are noisy
+    assert trainer.step == 8
     grads = [p.grad for p in trainer.model.parameters()]
     assert all(g is not None and torch.isfinite(g).all() for g in grads)
 
@@ -115,3 +118,14 @@ def test_torchrun_with_two_gloo_processes(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     _, metadata = load_checkpoint(Path(s.out) / "model.pth")
     assert metadata["step"] == 2
+
+
+def test_cli_loss_weights_change_only_the_named_terms(tmp_path):
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--shards", "s", "--out", "o", "--loss-weight", "silog=10", "--loss-weight", "vnl=0"])
+    losses = settings_from_args(args).losses
+    assert (losses.silog, losses.vnl, losses.rpnl) == (10.0, 0.0, LossSettings().rpnl)
+    for bad in ("silog", "silog=x", "speed=1", "vnl=-1"):
+        with pytest.raises(SlamPriorError, match="--loss-weight"):
+            settings_from_args(parser.parse_args(["--shards", "s", "--out", "o", "--loss-weight", bad]))

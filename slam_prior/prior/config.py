@@ -10,6 +10,8 @@ from dataclasses import asdict, dataclass, fields
 
 from slam_prior.errors import SlamPriorError
 
+DEPTH_STATES = ("linear", "log")
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -35,12 +37,16 @@ class ModelConfig:
     min_depth: float = 0.1  # canonical metres
     max_depth: float = 200.0
     iters: int = 4  # refinement iterations
+    depth_state: str = "linear"  # refinement state of depth: "linear" (the official s = (d − max)/(max/2),
+    # from the bins' expectation) or "log" (s = ln(d / max), from the bins' geometric mean: relative updates)
     input_size: tuple[int, int] = (616, 1064)  # model input (H, W) used by the inference recipe
     canonical_focal: float = 1000.0  # pixels
 
     def __post_init__(self) -> None:
         if self.ffn not in ("mlp", "swiglu"):
             raise SlamPriorError(f"model config {self.name}: ffn must be 'mlp' or 'swiglu', got {self.ffn!r}")
+        if self.depth_state not in DEPTH_STATES:
+            raise SlamPriorError(f"model config {self.name}: depth_state must be one of {DEPTH_STATES}")
         if self.embed_dim % self.num_heads:
             raise SlamPriorError(f"model config {self.name}: embed_dim {self.embed_dim} not divisible by heads")
         h, w = self.input_size
@@ -92,7 +98,7 @@ CONFIGS: dict[str, ModelConfig] = {
     ),
     "tiny": ModelConfig(
         "tiny", embed_dim=96, depth=4, num_heads=2, quarter_dim=24, half_dim=48, hidden_dim=16,
-        depth_head_dim=32, normal_head_dim=32, num_bins=64, iters=4, input_size=(196, 644),
+        depth_head_dim=32, normal_head_dim=32, num_bins=64, iters=4, depth_state="log", input_size=(196, 644),
     ),
 }
 

@@ -10,13 +10,7 @@ from slam_prior.prior.config import ModelConfig
 from slam_prior.prior.context import ContextEncoder
 from slam_prior.prior.fusion import Fusion
 from slam_prior.prior.reassemble import Reassemble
-from slam_prior.prior.state import (
-    clamp_depth,
-    depth_to_state,
-    log_depth_bins,
-    normalize_normal_kappa,
-    state_to_depth,
-)
+from slam_prior.prior.state import depth_from_state, initial_depth_state, normalize_normal_kappa
 from slam_prior.prior.update import UpdateBlock, conv_head, convex_upsample
 
 
@@ -44,13 +38,10 @@ class RaftDptDecoder(nn.Module):
         cfg = self.config
         features = fused[:, : -2]
         logits = self.depth_head(features)
-        bins = log_depth_bins(cfg.min_depth, cfg.max_depth, cfg.num_bins, device=logits.device)
-        depth = (torch.softmax(logits, dim=1) * bins[None, :, None, None]).sum(dim=1, keepdim=True)
-        depth = clamp_depth(depth, cfg.min_depth, cfg.max_depth)
         normal = normalize_normal_kappa(torch.cat([self.normal_head(features), fused[:, -1:]], dim=1))
         if trace is not None:
             trace["depth_logits"] = logits
-        return torch.cat([depth_to_state(depth, cfg.max_depth), fused[:, -2:-1], normal], dim=1)
+        return torch.cat([initial_depth_state(torch.softmax(logits, dim=1), cfg), fused[:, -2:-1], normal], dim=1)
 
     def forward(self, features: list[torch.Tensor], grid: tuple[int, int], trace: dict | None = None,
                 all_iterations: bool = True) -> dict:
@@ -82,7 +73,7 @@ class RaftDptDecoder(nn.Module):
             if not upsample:
                 continue
             up = convex_upsample(state, mask)
-            outputs["depth_list"].append(state_to_depth(up[:, :1], cfg.min_depth, cfg.max_depth))
+            outputs["depth_list"].append(depth_from_state(up[:, :1], cfg))
             outputs["confidence_list"].append(up[:, 1:2])
             outputs["normal_list"].append(normalize_normal_kappa(up[:, 2:6]))
         outputs["depth"] = outputs["depth_list"][-1]

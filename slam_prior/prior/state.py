@@ -2,6 +2,11 @@
 
 Depth clamps are written as relu(d − min) + min and max − relu(max − d) because that is how the reference
 rounds in float32 (the lower bound comes out as 0.100006103515625, not 0.1).
+
+Two depth states (ModelConfig.depth_state): "linear", the official s = (d − max)/(max/2), initialised
+from the expectation of the bin depths; "log", s = ln(d / max), initialised from their geometric mean, so
+that a refinement step is a relative change of depth whatever the depth (our small models use it: with
+the linear state a step of 0.01 is 1 m, 50 % of an indoor depth and 1 % of a far one).
 """
 
 from __future__ import annotations
@@ -10,6 +15,8 @@ import math
 
 import torch
 import torch.nn.functional as F
+
+from slam_prior.prior.config import ModelConfig
 
 
 def clamp_depth(depth: torch.Tensor, min_depth: float, max_depth: float) -> torch.Tensor:
@@ -24,6 +31,23 @@ def depth_to_state(depth: torch.Tensor, max_depth: float) -> torch.Tensor:
 
 def state_to_depth(s: torch.Tensor, min_depth: float, max_depth: float) -> torch.Tensor:
     return clamp_depth(s * (max_depth / 2) + max_depth, min_depth, max_depth)
+
+
+def initial_depth_state(probabilities: torch.Tensor, config: ModelConfig) -> torch.Tensor:
+    """B×1×h×w depth state from bin probabilities B×num_bins×h×w over `log_depth_bins` of the config."""
+    bins = log_depth_bins(config.min_depth, config.max_depth, config.num_bins, device=probabilities.device)
+    if config.depth_state == "log":
+        log_depth = (probabilities * bins.log()[None, :, None, None]).sum(dim=1, keepdim=True)
+        return log_depth - math.log(config.max_depth)
+    depth = (probabilities * bins[None, :, None, None]).sum(dim=1, keepdim=True)
+    return depth_to_state(clamp_depth(depth, config.min_depth, config.max_depth), config.max_depth)
+
+
+def depth_from_state(s: torch.Tensor, config: ModelConfig) -> torch.Tensor:
+    """Canonical depth in [min_depth, max_depth] of a depth state of the config's kind."""
+    if config.depth_state == "log":
+        return config.max_depth * torch.exp(s.clamp(math.log(config.min_depth / config.max_depth), 0.0))
+    return state_to_depth(s, config.min_depth, config.max_depth)
 
 
 def normalize_normal_kappa(normal_kappa: torch.Tensor) -> torch.Tensor:

@@ -15,6 +15,7 @@ from slam_prior.errors import SlamPriorError
 from slam_prior.prior.canonical import CSTM_MODES
 from slam_prior.prior.config import CONFIGS
 from slam_prior.prior.device import PRECISIONS
+from slam_prior.train.objective import TERMS
 
 HELP = "train the depth-normal network on synthetic shards (resumes when --out holds a run)"
 
@@ -42,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="auto (bf16 autocast on CUDA and CPUs with native bf16; default), bf16 or fp32")
     parser.add_argument("--unlabelled-driving", type=float,
                         help="fraction of driving clips trained without their normal labels (default 0.5)")
+    parser.add_argument("--loss-weight", action="append", default=[], metavar="TERM=W",
+                        help=f"weight of one loss term, repeatable; terms: {', '.join(TERMS)} (defaults: LossSettings)")
     parser.add_argument("--time-limit", type=float, help="stop (and save) after this many seconds")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--device", help="auto (cuda:<local rank> if present, else cpu; default), cpu, cuda")
@@ -50,6 +53,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 SETTINGS = ("config", "steps", "batch_size", "cstm_mode", "canonical_focal", "lr", "warmup", "val_clips",
             "val_every", "log_every", "save_every", "workers", "precision", "unlabelled_driving", "time_limit",
             "seed", "device")
+
+
+def loss_settings(weights: list[str]):
+    """LossSettings with the given 'TERM=W' weights changed."""
+    from dataclasses import replace
+
+    from slam_prior.train.objective import LossSettings
+
+    changes = {}
+    for item in weights:
+        term, _, value = item.partition("=")
+        try:
+            changes[term] = float(value)
+        except ValueError:
+            changes[term] = None
+        if term not in TERMS or changes[term] is None or changes[term] < 0:
+            raise SlamPriorError(f"--loss-weight {item!r}: give TERM=W with W ≥ 0 and TERM one of {', '.join(TERMS)}")
+    return replace(LossSettings(), **changes)
 
 
 def settings_from_args(args: argparse.Namespace):
@@ -61,6 +82,8 @@ def settings_from_args(args: argparse.Namespace):
     if args.crop is not None and (args.crop[0] % 28 or args.crop[1] % 28 or min(args.crop) < 28):
         raise SlamPriorError(f"--crop {args.crop[0]} {args.crop[1]}: both sides must be positive multiples of 28")
     given = {name: getattr(args, name) for name in SETTINGS if getattr(args, name) is not None}
+    if args.loss_weight:
+        given["losses"] = loss_settings(args.loss_weight)
     return TrainSettings(shards=args.shards, out=args.out, crop=tuple(args.crop) if args.crop else None, **given)
 
 
