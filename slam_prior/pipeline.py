@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import time
 from collections.abc import Sequence
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +30,7 @@ from slam_prior.evaluation.trajectory import alignment_for_prior
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import write_kitti, write_tum
 from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_cloud
+from slam_prior.prefetch import frames_with_predictions
 from slam_prior.priors import Prior, make_prior
 from slam_prior.slam import SlamConfig, SlamResult, SlamSystem
 from slam_prior.types import Frame, Trajectory
@@ -48,7 +49,7 @@ class RunSummary:
     result: SlamResult
     trajectory: Trajectory  # camera-to-first-camera, one pose per input frame
     tracking_fps: float  # SlamSystem.track only (depth prior excluded)
-    prior_seconds: float
+    prior_seconds: float  # wall time tracking waited for frames and their depth prior
     terminate_seconds: float
     ground_truth: Trajectory | None = None  # of the frames with a gt_pose (at least 2), relative to the first
     # of them; loaders pair ground truth with frames by timestamp, so it may cover only some frames
@@ -97,12 +98,15 @@ def run_slam(
     extra_settings: dict | None = None,
     visualizer: Visualizer | None = None,
     device: str = "cpu",
+    prefetch: bool = True,
 ) -> RunSummary:
     """Track every frame of `frames` (a sized, indexable sequence) and write the run folder if given.
 
     `prior`: "none", "gt", "noisy-gt", a DepthPrior checkpoint path or shipped name, or a callable
-    Frame -> DepthPrediction. `seed` seeds the noisy-gt prior. A KeyboardInterrupt stops tracking; the
-    frames tracked so far are finished and written, and the summary says `interrupted`.
+    Frame -> DepthPrediction. `seed` seeds the noisy-gt prior. prefetch: load the next frame and predict its
+    depth in a background thread while the current one is tracked (`prior_seconds` is then the time
+    tracking waited for the prior). A KeyboardInterrupt stops tracking; the frames tracked so far are
+    finished and written, and the summary says `interrupted`.
     """
     config = config or SlamConfig()
     viz = visualizer or NullVisualizer()
@@ -111,13 +115,11 @@ def run_slam(
     system = SlamSystem(config)
     prior_seconds = 0.0
     gt_poses, positions, interrupted = [], {}, False
-    with tqdm(total=len(frames), unit="frame", desc="slam", disable=not progress) as bar:
+    with (closing(frames_with_predictions(frames, predict, prefetch)) as stream,  # closing stops the worker
+          tqdm(total=len(frames), unit="frame", desc="slam", disable=not progress) as bar):
         try:
-            for n in range(len(frames)):
-                frame = frames[n]
-                start = time.perf_counter()
-                prediction = predict(frame) if predict is not None else None
-                prior_seconds += time.perf_counter() - start
+            for n, (frame, prediction, waited) in enumerate(stream):
+                prior_seconds += waited
                 system.track(frame, prediction)
                 positions[frame.index] = n
                 gt_poses.append(frame.gt_pose)
@@ -215,6 +217,7 @@ class PipelineOptions:
     viewer: str | None = None  # see slam_prior.viz.make_visualizer
     device: str = "cpu"  # of the depth network
     progress: bool = True
+    prefetch: bool = True  # predict the next frame's depth in a background thread while tracking
 
 
 def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None, out: Path,
@@ -269,6 +272,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     try:
         summary = run_slam(frames, options.prior, options.slam, out, seed=options.seed,
                            progress=options.progress, visualizer=viz, device=options.device,
+                           prefetch=options.prefetch,
                            extra_settings={"map": options.map, "voxel_size": options.voxel_size,
                                            **(extra_settings or {})})
         viz.log_trajectory("estimate", summary.trajectory)

@@ -25,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     slam.add_argument("--no-prior-confidence", action="store_true",
                       help="weight the depth prior alike everywhere instead of by the network's confidence")
     slam.add_argument("--no-global-ba", action="store_true", help="skip the final global bundle adjustment")
+    slam.add_argument("--no-prefetch", action="store_true",
+                      help="predict each frame's depth when it is tracked, not one frame ahead in a thread")
     slam.add_argument("--device", default="cpu", help="device of the depth network: cpu, cuda, cuda:1, mps")
     output = parser.add_argument_group("map and view")
     output.add_argument("--no-map", action="store_true", help="skip the TSDF map of the keyframes")
@@ -50,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
     config = SlamConfig(**{k: v for k, v in overrides.items() if v is not None}, backend=not args.no_global_ba,
                         prior_confidence=not args.no_prior_confidence)
     options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=not args.no_map,
-                              voxel_size=args.voxel, viewer=args.viewer, device=args.device)
+                              voxel_size=args.voxel, viewer=args.viewer, device=args.device,
+                              prefetch=not args.no_prefetch)
     result = run_pipeline(dataset, options, args.out, extra_settings={"dataset": str(args.path)})
     summary = result.summary
     print(f"{len(summary.trajectory)} frames, {len(summary.result.keyframe_indices)} keyframes, "
