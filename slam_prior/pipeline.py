@@ -24,12 +24,13 @@ from tqdm import tqdm
 
 from slam_prior.evaluation.odometry import evaluate_odometry
 from slam_prior.evaluation.plots import plot_segment_errors, plot_top_view
-from slam_prior.evaluation.reconstruction import reconstruction_metrics
+from slam_prior.evaluation.reconstruction import Views, reconstruction_metrics
 from slam_prior.evaluation.report import odometry_summary, write_json
 from slam_prior.evaluation.trajectory import alignment_for_prior
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import write_kitti, write_tum
 from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_cloud
+from slam_prior.mapping.prior_depth import CorrectedPriorDepths, KeyframePriors
 from slam_prior.prefetch import frames_with_predictions
 from slam_prior.priors import Prior, make_prior
 from slam_prior.slam import SlamConfig, SlamResult, SlamSystem
@@ -56,6 +57,7 @@ class RunSummary:
     positions: dict[int, int] = dataclasses.field(default_factory=dict)  # Frame.index -> position in frames
     interrupted: bool = False
     gt_frames: np.ndarray | None = None  # positions in `trajectory` of the ground truth's poses
+    keyframe_priors: KeyframePriors | None = None  # the depth prior of the keyframes (for the map)
 
     def estimate_at_ground_truth(self) -> Trajectory:
         """The estimate at the frames with ground truth, relative to the first of them (the ground truth's
@@ -115,6 +117,7 @@ def run_slam(
     system = SlamSystem(config)
     prior_seconds = 0.0
     gt_poses, positions, interrupted = [], {}, False
+    keyframe_priors = None
     with (closing(frames_with_predictions(frames, predict, prefetch)) as stream,  # closing stops the worker
           tqdm(total=len(frames), unit="frame", desc="slam", disable=not progress) as bar):
         try:
@@ -123,8 +126,12 @@ def run_slam(
                 system.track(frame, prediction)
                 positions[frame.index] = n
                 gt_poses.append(frame.gt_pose)
+                pose, is_keyframe = system.live_pose()
+                if is_keyframe and prediction is not None:
+                    keyframe_priors = keyframe_priors or KeyframePriors(system.camera.size)
+                    keyframe_priors.put(frame.index, prediction)
                 viz.log_frame(frame, prediction)
-                viz.log_pose(frame, *system.live_pose())
+                viz.log_pose(frame, pose, is_keyframe)
                 bar.update(1)
                 bar.set_postfix(track_fps=f"{system.stats['frames'] / max(system.stats['track_seconds'], 1e-9):.1f}")
         except KeyboardInterrupt:
@@ -145,7 +152,7 @@ def run_slam(
         settings.update(extra_settings or {})
         out = write_run(out_dir, trajectory, settings)
     return RunSummary(out, result, trajectory, fps, prior_seconds, result.stats["terminate_seconds"],
-                      ground_truth, positions, interrupted, gt_frames)
+                      ground_truth, positions, interrupted, gt_frames, keyframe_priors)
 
 
 def ground_truth_at(trajectory: Trajectory, gt_poses: Sequence[np.ndarray | None]) -> tuple[Trajectory | None,
@@ -161,20 +168,42 @@ def ground_truth_at(trajectory: Trajectory, gt_poses: Sequence[np.ndarray | None
                       np.stack([gt_poses[i] for i in gt_frames])).relative_to_first(), gt_frames
 
 
-def keyframe_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None = None) -> TSDFMap:
-    """TSDF of the run's keyframes in the first camera's frame (the frame of the trajectory files)."""
+def map_depths(summary: RunSummary, source: str = "prior") -> Sequence[np.ndarray]:
+    """The keyframe depth maps the map fuses (working resolution): source 'prior' — the depth prior of
+    every keyframe corrected to the BA depth, when the run has a prior for all of them — or 'ba', the BA
+    depth itself (always so without a prior, as in monocular mode)."""
+    result = summary.result
+    depths = result.keyframe_depths
+    priors = summary.keyframe_priors
+    if source == "prior" and priors is not None and priors.covers(result.keyframe_indices):
+        return CorrectedPriorDepths(priors, result.keyframe_indices, depths)
+    return depths
+
+
+def keyframe_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None = None,
+                 source: str = "prior") -> TSDFMap:
+    """TSDF of the run's keyframes in the first camera's frame (the frame of the trajectory files), fused
+    from `map_depths(summary, source)`."""
     result = summary.result
     first_inv = np.linalg.inv(result.trajectory.poses[0])
     poses = first_inv[None] @ result.keyframe_poses
     positions = [summary.positions[int(i)] for i in result.keyframe_indices]
-    return fuse_keyframes(result.keyframe_depths, poses, result.intrinsics, lambda k: frames[positions[k]].rgb,
+    depths = map_depths(summary, source)
+    tsdf = fuse_keyframes(depths, poses, result.intrinsics, lambda k: frames[positions[k]].rgb,
                           voxel_size=voxel_size)
+    if isinstance(depths, CorrectedPriorDepths):
+        logger.info("map: fused the corrected prior depth of %d keyframes, the BA depth of %d (prior too noisy)",
+                    len(depths) - len(depths.from_ba), len(depths.from_ba))
+    else:
+        logger.info("map: fused the BA depth of %d keyframes", len(depths))
+    return tsdf
 
 
-def evaluate_run(summary: RunSummary, alignment: str, mesh=None, gt_mesh_path: Path | None = None,
-                 plot_dir: Path | None = None) -> dict:
+def evaluate_run(summary: RunSummary, alignment: str, written: WrittenMap | None = None,
+                 gt_mesh_path: Path | None = None, plot_dir: Path | None = None) -> dict:
     """Trajectory metrics against the ground truth after `alignment` (see `alignment_for_prior`) and, with a
-    ground-truth mesh, reconstruction metrics of the aligned map."""
+    ground-truth mesh, reconstruction metrics of the aligned map; its completeness and recall are over
+    the part of the true surface the keyframes saw (true keyframe poses, up to the map's range)."""
     gt = summary.ground_truth
     odometry = evaluate_odometry(gt, summary.estimate_at_ground_truth(), alignment)
     metrics = {"trajectory": odometry_summary(odometry)}
@@ -182,19 +211,31 @@ def evaluate_run(summary: RunSummary, alignment: str, mesh=None, gt_mesh_path: P
         plot_top_view(gt, odometry.est_aligned, plot_dir / "top_view.png", title="estimate vs ground truth")
         if odometry.kitti.n_segments:
             plot_segment_errors(odometry.kitti, plot_dir / "segment_errors.png")
-    if mesh is not None and gt_mesh_path is not None and len(mesh.vertices):
+    if written is not None and gt_mesh_path is not None and len(written.mesh.vertices):
         a = odometry.alignment
         # the mesh is in the first camera's frame, the alignment in that of the first frame with ground truth
         to_first_gt = np.linalg.inv(summary.trajectory.poses[summary.gt_frames[0]])
-        vertices = np.asarray(mesh.vertices) @ to_first_gt[:3, :3].T + to_first_gt[:3, 3]
+        vertices = np.asarray(written.mesh.vertices) @ to_first_gt[:3, :3].T + to_first_gt[:3, 3]
         # geometry only (a copy with colours and normals would double a long run's map in memory)
         aligned = o3d.geometry.TriangleMesh(
-            o3d.utility.Vector3dVector(a.scale * vertices @ a.rotation.T + a.translation), mesh.triangles)
+            o3d.utility.Vector3dVector(a.scale * vertices @ a.rotation.T + a.translation), written.mesh.triangles)
         truth = o3d.io.read_triangle_mesh(str(gt_mesh_path))
         threshold = RECONSTRUCTION_THRESHOLD_VOXELS * mesh_resolution(aligned)
+        views = keyframe_views(summary, written.depth_max * a.scale)  # the range in the truth's units
         metrics["reconstruction"] = reconstruction_metrics(aligned, truth, threshold=threshold,
-                                                           max_distance=10 * threshold).as_dict()
+                                                           max_distance=10 * threshold, views=views).as_dict()
     return metrics
+
+
+def keyframe_views(summary: RunSummary, depth_max: float) -> Views | None:
+    """The true poses of the keyframes that have ground truth (in the ground truth's frame), as the views
+    that define which part of the true surface the run saw; None when no keyframe has ground truth."""
+    positions = np.array([summary.positions[int(i)] for i in summary.result.keyframe_indices])
+    at = np.searchsorted(summary.gt_frames, positions)
+    has = (at < len(summary.gt_frames)) & (summary.gt_frames[np.minimum(at, len(summary.gt_frames) - 1)] == positions)
+    if not has.any():
+        return None
+    return Views(summary.ground_truth.poses[at[has]], summary.result.intrinsics, depth_max)
 
 
 def mesh_resolution(mesh) -> float:
@@ -214,21 +255,28 @@ class PipelineOptions:
     slam: SlamConfig = dataclasses.field(default_factory=SlamConfig)
     map: bool = True  # fuse the keyframes into a TSDF and export it
     voxel_size: float | None = None  # metres; None: from the keyframe depths
+    map_depth: str = "prior"  # what the map fuses: "prior" (corrected to the BA) or "ba"; see map_depths
     viewer: str | None = None  # see slam_prior.viz.make_visualizer
     device: str = "cpu"  # of the depth network
     progress: bool = True
     prefetch: bool = True  # predict the next frame's depth in a background thread while tracking
 
 
+@dataclass
+class WrittenMap:
+    mesh: object  # open3d TriangleMesh in the first camera's frame
+    depth_max: float  # m, the farthest depth fused
+
+
 def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None, out: Path,
-              viz: Visualizer):
-    """Fuse, extract and write the keyframe map; return its mesh, or None (with a warning) when there is
+              viz: Visualizer, source: str = "prior") -> WrittenMap | None:
+    """Fuse, extract and write the keyframe map; return it, or None (with a warning) when there is
     nothing to fuse or Open3D fails: the trajectory and the metrics do not depend on the map."""
     if len(summary.result.keyframe_indices) == 0:
         logger.warning("map: the run kept no keyframe; no map written")
         return None
     try:
-        tsdf = keyframe_map(summary, frames, voxel_size)
+        tsdf = keyframe_map(summary, frames, voxel_size, source)
         logger.info("map: mesh from %d blocks of %.3f m voxels in %d part(s) (%d keyframes fused, %d with "
                     "nothing in range)", tsdf.total_blocks, tsdf.voxel_size, tsdf.parts, tsdf.n_integrated,
                     tsdf.n_skipped)
@@ -243,7 +291,7 @@ def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | 
         logger.warning("map: Open3D failed (%s); no map written (the trajectory and metrics are)", exc)
         return None
     viz.log_mesh(mesh)
-    return mesh
+    return WrittenMap(mesh, tsdf.depth_max)
 
 
 def speed_summary(summary: RunSummary) -> dict:
@@ -269,23 +317,28 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     """The whole recipe on one sequence; writes the run folder `out_dir`."""
     out = Path(out_dir)
     viz = make_visualizer(options.viewer)
+    summary = None
     try:
         summary = run_slam(frames, options.prior, options.slam, out, seed=options.seed,
                            progress=options.progress, visualizer=viz, device=options.device,
                            prefetch=options.prefetch,
                            extra_settings={"map": options.map, "voxel_size": options.voxel_size,
+                                           "map_depth": options.map_depth,
                                            **(extra_settings or {})})
         viz.log_trajectory("estimate", summary.trajectory)
-        mesh = write_map(summary, frames, options.voxel_size, out, viz) if options.map else None
+        written = write_map(summary, frames, options.voxel_size, out, viz, options.map_depth) if options.map else None
+        mesh = None if written is None else written.mesh
         metrics = None
         if summary.ground_truth is not None:
             viz.log_trajectory("ground_truth", summary.ground_truth)
-            metrics = evaluate_run(summary, alignment_for_prior(options.prior), mesh=mesh,
+            metrics = evaluate_run(summary, alignment_for_prior(options.prior), written=written,
                                    gt_mesh_path=getattr(frames, "gt_mesh_path", None), plot_dir=out / "plots")
             metrics["speed"] = speed_summary(summary)
             write_json(out / "metrics.json", metrics)
     finally:
         viz.close()
+        if summary is not None and summary.keyframe_priors is not None:
+            summary.keyframe_priors.close()
     if summary.interrupted:
         raise KeyboardInterrupt
     return PipelineResult(summary, mesh, metrics)

@@ -4,7 +4,7 @@ import pytest
 
 from slam_prior import SlamPriorError
 from slam_prior.camera import Pinhole
-from slam_prior.evaluation.reconstruction import reconstruction_metrics
+from slam_prior.evaluation.reconstruction import Views, reconstruction_metrics, seen_points
 from slam_prior.mapping import TSDFMap, write_mesh, write_point_cloud
 
 K = Pinhole(120.0, 120.0, 79.5, 59.5, 160, 120)
@@ -165,3 +165,41 @@ def test_a_full_part_is_extracted_and_fusion_goes_on_in_a_new_one():
     assert parted.block_count == 0 and len(parted.extract_mesh().vertices) == before
     with pytest.raises(SlamPriorError, match="max_blocks"):
         TSDFMap(max_blocks=40_000)  # one grid that large crashes Open3D's extraction
+
+
+def _box_room(size: float = 4.0) -> o3d.geometry.TriangleMesh:
+    """The inside of a closed cube [−size/2, size/2]³ (all six walls)."""
+    box = o3d.geometry.TriangleMesh.create_box(size, size, size).translate([-size / 2] * 3)
+    return box.subdivide_midpoint(3)
+
+
+def test_seen_points_are_in_view_in_range_and_not_occluded():
+    room = _box_room()
+    cube = o3d.geometry.TriangleMesh.create_box(0.4, 0.4, 0.4).translate([-0.2, -0.2, 1.0])  # z 1.0 .. 1.4
+    scene = room + cube
+    cam = Pinhole(100.0, 100.0, 63.5, 47.5, 128, 96)
+    views = Views(np.eye(4)[None], cam, depth_max=10.0)  # at the centre, looking at the +z wall
+    points = np.array([
+        [1.0, 0.5, 2.0],  # front wall, in view
+        [0.0, 0.0, 2.0],  # front wall behind the cube
+        [0.0, 0.0, -2.0],  # back wall: behind the camera
+        [1.9, 0.0, 2.0],  # front wall, outside the image (u > width)
+        [0.1, 0.05, 1.0],  # the cube's face towards the camera
+    ])
+    np.testing.assert_array_equal(seen_points(points, scene, views), [True, False, False, False, True])
+    near = Views(np.eye(4)[None], cam, depth_max=1.5)
+    np.testing.assert_array_equal(seen_points(points, scene, near), [False, False, False, False, True])
+
+
+def test_recall_over_the_seen_surface_only():
+    room = _box_room()
+    cam = Pinhole(100.0, 100.0, 63.5, 47.5, 128, 96)
+    views = Views(np.eye(4)[None], cam, depth_max=10.0)
+    # the estimate is exactly what the camera saw of the front wall
+    u, v = np.meshgrid(np.linspace(0, 127, 128), np.linspace(0, 95, 96))
+    seen_wall = np.stack([(u - cam.cx) / cam.fx * 2.0, (v - cam.cy) / cam.fy * 2.0, np.full(u.shape, 2.0)], -1)
+    estimate = seen_wall.reshape(-1, 3)
+    whole = reconstruction_metrics(estimate, room, threshold=0.05, n_samples=30_000, crop_margin=10.0)
+    seen = reconstruction_metrics(estimate, room, threshold=0.05, n_samples=30_000, views=views)
+    assert whole.recall < 0.15  # one view of one wall: a small part of the room
+    assert seen.recall > 0.95 and seen.precision == 1.0

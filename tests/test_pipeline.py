@@ -43,13 +43,15 @@ def test_pipeline_writes_trajectory_map_metrics_and_recording(sequence_dir, tmp_
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["trajectory"]["align"] == "none" and metrics["trajectory"]["scale"] == 1.0
     assert metrics["trajectory"]["ate_rmse"] == pytest.approx(result.metrics["trajectory"]["ate_rmse"])
-    # the map lies near the true surface (measured: mean 0.40–0.49 m; 60 % within 2 voxels, 75 % within 0.5 m)
+    # the map (the gt prior at the working resolution, corrected to the BA depth) lies near the true surface:
+    # measured accuracy 0.091 m, precision 0.90 and recall 0.52 of the seen surface within 2 voxels (0.25 m);
+    # the BA depth alone gave 0.37 m, 0.63 and 0.33
     recon = metrics["reconstruction"]
-    assert recon["accuracy"] < 0.6 and recon["precision"] > 0.4
+    assert recon["accuracy"] < 0.15 and recon["precision"] > 0.8 and recon["recall"] > 0.4
     mesh = o3d.io.read_triangle_mesh(str(out / "map_mesh.ply"))
     assert len(mesh.triangles) > 1000
     truth = o3d.io.read_triangle_mesh(str(frames.gt_mesh_path))
-    assert reconstruction_metrics(mesh, truth, threshold=0.5, n_samples=20_000).precision > 0.6
+    assert reconstruction_metrics(mesh, truth, threshold=0.5, n_samples=20_000).precision > 0.9
     assert len(o3d.io.read_point_cloud(str(out / "map_points.ply")).points) > 1000
     assert (out / "plots" / "top_view.png").stat().st_size > 0
     assert (tmp_path / "view.rrd").stat().st_size > 10_000
@@ -131,3 +133,13 @@ def test_ground_truth_at_some_frames_is_evaluated_at_those(sequence_dir, tmp_pat
     gt_rel = np.linalg.inv(gt[0]) @ gt
     ate = np.sqrt(np.mean(np.sum((est_rel[:, :3, 3] - gt_rel[:, :3, 3]) ** 2, axis=1)))
     assert metrics["ate_rmse"] == pytest.approx(ate, rel=1e-6)
+
+
+def test_room_map_from_the_corrected_prior_beats_the_ba_depth(tmp_path):
+    root = write_kitti_layout(make_sequence("indoor", frames=20, seed=5), tmp_path / "room", progress=False)
+    fscore = {}
+    for source in ("prior", "ba"):
+        result = run_pipeline(open_dataset(root, kind="kitti"), options(map_depth=source), tmp_path / source)
+        fscore[source] = result.metrics["reconstruction"]["fscore"]
+    # measured F-score at 2 voxels (5 cm) over the seen surface: 0.949 from the prior, 0.928 from the BA depth
+    assert fscore["prior"] > 0.93 and fscore["prior"] > fscore["ba"] + 0.01

@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     slam.add_argument("--device", default="cpu", help="device of the depth network: cpu, cuda, cuda:1, mps")
     output = parser.add_argument_group("map and view")
     output.add_argument("--no-map", action="store_true", help="skip the TSDF map of the keyframes")
+    output.add_argument("--map-depth", choices=["prior", "ba"], default="prior",
+                        help="what the map fuses: prior (the depth prior at the working resolution, corrected to "
+                             "the BA depth; the default when there is a prior) or ba (the BA depth, 1/8 resolution)")
     output.add_argument("--voxel", type=float, help="TSDF voxel size in metres (default: from the depths)")
     output.add_argument("--viewer", default="none",
                         help="none, rerun (spawn a viewer), rerun:FILE.rrd (save a recording) or "
@@ -53,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
                         prior_confidence=not args.no_prior_confidence)
     options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=not args.no_map,
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device,
-                              prefetch=not args.no_prefetch)
+                              prefetch=not args.no_prefetch, map_depth=args.map_depth)
     result = run_pipeline(dataset, options, args.out, extra_settings={"dataset": str(args.path)})
     summary = result.summary
     print(f"{len(summary.trajectory)} frames, {len(summary.result.keyframe_indices)} keyframes, "

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import open3d as o3d
 
+from slam_prior.camera import Pinhole
 from slam_prior.errors import SlamPriorError
 
 
@@ -65,6 +66,14 @@ def _distances_to_mesh(points: np.ndarray, mesh: o3d.geometry.TriangleMesh) -> n
 MAX_TRUTH_SAMPLES = 4_000_000  # cap when sampling a large ground-truth mesh to cover a small estimate
 
 
+def _subsample(points: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """At most n of the points, drawn at random: Open3D returns its samples ordered by triangle, so the
+    first n would cover only part of the surface."""
+    if len(points) <= n:
+        return points
+    return points[np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))]
+
+
 def _truth_samples_near(mesh: o3d.geometry.TriangleMesh, points: np.ndarray, margin: float, n: int,
                         seed: int = 0) -> np.ndarray:
     """About `n` area-uniform samples of `mesh` inside the bounding box of `points` grown by `margin`.
@@ -78,18 +87,69 @@ def _truth_samples_near(mesh: o3d.geometry.TriangleMesh, points: np.ndarray, mar
         samples = as_points(mesh, total, seed)
         inside = samples[np.all((samples >= lo) & (samples <= hi), axis=1)]
         if len(inside) >= n or total >= MAX_TRUTH_SAMPLES:
-            return inside[:n]
+            return _subsample(inside, n, seed)
         total = min(MAX_TRUTH_SAMPLES, int(total * min(100.0, 1.2 * n / max(len(inside), 1))))
 
 
+@dataclass(frozen=True)
+class Views:
+    """Cameras that saw the scene: T_wc poses (K, 4, 4) in the truth's frame, their pinhole camera and the
+    farthest depth that counts as seen (m), e.g. the map's fusion range."""
+
+    poses: np.ndarray
+    camera: Pinhole
+    depth_max: float
+
+
+def seen_points(points: np.ndarray, mesh: o3d.geometry.TriangleMesh, views: Views,
+                tolerance: float = 0.01) -> np.ndarray:
+    """Mask of the (N, 3) points on `mesh` that some view sees: inside its image, 0 < z ≤ depth_max, and
+    the ray from its centre reaches the point before any other surface (within `tolerance` m)."""
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+    cam = views.camera
+    seen = np.zeros(len(points), bool)
+    for T_wc in views.poses:
+        T_cw = np.linalg.inv(T_wc)
+        local = points @ T_cw[:3, :3].T + T_cw[:3, 3]
+        z = local[:, 2]
+        front = (z > 1e-6) & (z <= views.depth_max)
+        u = cam.fx * local[:, 0] / np.where(front, z, 1.0) + cam.cx
+        v = cam.fy * local[:, 1] / np.where(front, z, 1.0) + cam.cy
+        candidates = np.flatnonzero(front & ~seen & (u >= -0.5) & (u < cam.width - 0.5) & (v >= -0.5)
+                                    & (v < cam.height - 0.5))
+        if len(candidates) == 0:
+            continue
+        offset = points[candidates] - T_wc[:3, 3]
+        distance = np.linalg.norm(offset, axis=1)
+        rays = np.concatenate([np.broadcast_to(T_wc[:3, 3], offset.shape), offset / distance[:, None]], axis=1)
+        hit = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
+        seen[candidates[hit >= distance - tolerance]] = True
+    return seen
+
+
+def _seen_truth_samples(mesh: o3d.geometry.TriangleMesh, views: Views, n: int, seed: int = 0) -> np.ndarray:
+    """About `n` area-uniform samples of the part of `mesh` the views saw (denser sampling when they saw
+    little of a large mesh)."""
+    total = n
+    while True:
+        samples = as_points(mesh, total, seed)
+        seen = samples[seen_points(samples, mesh, views)]
+        if len(seen) >= n or total >= MAX_TRUTH_SAMPLES:
+            return _subsample(seen, n, seed)
+        total = min(MAX_TRUTH_SAMPLES, int(total * min(100.0, 1.2 * n / max(len(seen), 1))))
+
+
 def reconstruction_metrics(estimate, truth, threshold: float = 0.05, n_samples: int = 200_000,
-                           max_distance: float | None = None, crop_margin: float | None = None
-                           ) -> ReconstructionResult:
+                           max_distance: float | None = None, crop_margin: float | None = None,
+                           views: Views | None = None) -> ReconstructionResult:
     """Compare `estimate` with `truth` (meshes, point clouds or N×3 arrays, same world frame, metres).
 
     `max_distance` (m), when given, caps each nearest distance so that a few stray points do not
     dominate the means; precision / recall are unaffected by it. `crop_margin` (m, default
-    `threshold`) grows the estimate's bounding box that a ground-truth mesh is cropped to.
+    `threshold`) grows the estimate's bounding box that a ground-truth mesh is cropped to. With `views`
+    (a truth mesh only), completeness and recall are over the part of the truth those cameras saw
+    instead: a run cannot reconstruct what it never looked at.
     """
     if not threshold > 0:
         raise SlamPriorError(f"reconstruction metric: threshold must be positive metres, got {threshold}")
@@ -98,7 +158,10 @@ def reconstruction_metrics(estimate, truth, threshold: float = 0.05, n_samples: 
         raise SlamPriorError("reconstruction metric: empty estimate; nothing to compare")
     if isinstance(truth, o3d.geometry.TriangleMesh) and len(truth.triangles):
         d_est = _distances_to_mesh(est, truth)
-        gt = _truth_samples_near(truth, est, threshold if crop_margin is None else crop_margin, n_samples)
+        if views is None:
+            gt = _truth_samples_near(truth, est, threshold if crop_margin is None else crop_margin, n_samples)
+        else:
+            gt = _seen_truth_samples(truth, views, n_samples)
     else:
         gt = as_points(truth, n_samples)
         d_est = _nearest_distances(est, gt) if len(gt) else np.zeros(0)

@@ -18,6 +18,7 @@ import torch
 from slam_prior.camera import Pinhole
 from slam_prior.errors import SlamPriorError
 from slam_prior.geometry import lie
+from slam_prior.geometry.resample import masked_area_resize
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.backend import BackendOptions, global_ba
 from slam_prior.slam.correspondence import CorrespondenceSource, DisFlow, DisFlowOptions
@@ -181,10 +182,8 @@ class SlamSystem:
             scale = float(np.median(raw[good])) if good.any() else 1.0
             conf = np.where(good, np.clip(raw / scale, 0.0, 2.0), 0.0)
             valid = good
-        size = self.ba_camera.size
-        mass = cv2.resize(valid.astype(np.float64), size, interpolation=cv2.INTER_AREA)
-        inv_ba = cv2.resize(inv * valid, size, interpolation=cv2.INTER_AREA) / np.maximum(mass, 1e-9)
-        conf_ba = cv2.resize(conf * valid, size, interpolation=cv2.INTER_AREA) / np.maximum(mass, 1e-9)
+        inv_ba, mass = masked_area_resize(inv, valid, self.ba_camera.size)
+        conf_ba, _ = masked_area_resize(conf, valid, self.ba_camera.size)
         ok = (mass >= 0.5) & (inv_ba > 0)
         prior = np.where(ok, inv_ba, 0.0)
         alpha = np.where(ok, self.config.prior_alpha * conf_ba / np.maximum(prior, 1e-9) ** 2, 0.0)
