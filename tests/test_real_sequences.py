@@ -1,0 +1,33 @@
+"""End to end on the real sequences of ../shared/data/real (skipped without them): KITTI odometry 06 and 01
+heads (monocular, grayscale camera 0) and the TUM RGB-D fr1/rpy head (RGB-D with the sensor depth, and
+monocular). Bounds sit just above what the pipeline measures today (eval/results/slam_real.md), so that a
+regression shows; issue-level targets are tracked in the benchmark, not here."""
+
+from __future__ import annotations
+
+import pytest
+
+from slam_prior.datasets import open_dataset
+from slam_prior.pipeline import PipelineOptions, run_pipeline
+
+CASES = [  # folder under data/real, loader options, prior, alignment, measured ATE m, bound m
+    ("kitti_odometry_slices/sequences/06", {"kind": "kitti", "camera": 0}, "none", "sim3", 0.085, 0.15),
+    ("kitti_odometry_slices/sequences/01", {"kind": "kitti", "camera": 0}, "none", "sim3", 4.80, 6.0),
+    ("tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "gt", "none", 0.054, 0.065),
+    ("tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "none", "sim3", 0.019, 0.03),
+]
+
+
+@pytest.mark.parametrize(("folder", "options", "prior", "alignment", "measured", "bound"), CASES,
+                         ids=[f"{c[0].split('/')[-1]}-{c[2]}" for c in CASES])
+def test_real_sequence_end_to_end(shared_dir, tmp_path, folder, options, prior, alignment, measured, bound):
+    path = shared_dir / "data" / "real" / folder
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    frames = open_dataset(path, **options)
+    result = run_pipeline(frames, PipelineOptions(prior=prior, map=False, progress=False), tmp_path / "run")
+    trajectory = result.metrics["trajectory"]
+    assert trajectory["align"] == alignment
+    assert result.summary.result.stats["tracking_lost"] == 0
+    assert trajectory["ate_rmse"] < bound, f"ATE {trajectory['ate_rmse']:.3f} m (measured {measured} m)"
+    assert (tmp_path / "run" / "metrics.json").is_file()
