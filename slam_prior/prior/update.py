@@ -85,7 +85,10 @@ def convex_upsample(state: torch.Tensor, mask: torch.Tensor, factor: int = 4) ->
         weights = torch.softmax(mask.to(dtype).view(b, 9, factor * factor, h * w), dim=1)
         patches = F.unfold(state.to(dtype), kernel_size=3, padding=1).view(b, c, 9, h * w)
         # one (C×9)·(9×f²) product per pixel: forward and backward are batched matmuls, ~2× faster on CPU
-        # than broadcast multiply-adds, whose backward reduces over broadcast axes
-        up = torch.matmul(patches.permute(0, 3, 1, 2), weights.permute(0, 3, 1, 2))  # B×hw×C×f²
+        # than broadcast multiply-adds, whose backward reduces over broadcast axes. Contiguous operands: on
+        # the permuted views a batch of one image falls into a per-pixel loop (27 ms instead of 1.3 ms at
+        # 49×161, measured on the 2-core CPU)
+        up = torch.matmul(patches.permute(0, 3, 1, 2).contiguous(),
+                          weights.permute(0, 3, 1, 2).contiguous())  # B×hw×C×f²
     up = up.view(b, h, w, c, factor, factor)
     return up.permute(0, 3, 1, 4, 2, 5).reshape(b, c, factor * h, factor * w)
