@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -57,8 +59,7 @@ def test_depth_clamp_bounds_match_reference_rounding():
 
 
 def test_log_depth_state_is_relative_and_starts_at_the_geometric_mean_of_the_bins():
-    config = CONFIGS["tiny"]
-    assert config.depth_state == "log"
+    config = replace(CONFIGS["tiny"], depth_state="log")
     uniform = torch.full((1, config.num_bins, 1, 1), 1.0 / config.num_bins)
     start = depth_from_state(initial_depth_state(uniform, config), config)
     np.testing.assert_allclose(float(start), (config.min_depth * config.max_depth) ** 0.5, rtol=1e-5)

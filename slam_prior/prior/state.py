@@ -5,8 +5,8 @@ rounds in float32 (the lower bound comes out as 0.100006103515625, not 0.1).
 
 Two depth states (ModelConfig.depth_state): "linear", the official s = (d − max)/(max/2), initialised
 from the expectation of the bin depths; "log", s = ln(d / max), initialised from their geometric mean, so
-that a refinement step is a relative change of depth whatever the depth (our small models use it: with
-the linear state a step of 0.01 is 1 m, 50 % of an indoor depth and 1 % of a far one).
+that a refinement step is a relative change of depth whatever the depth (with the linear state a step of
+0.01 is 1 m, 50 % of an indoor depth and 1 % of a far one; eval/results/tiny_synth_learnability.md).
 """
 
 from __future__ import annotations
