@@ -44,7 +44,8 @@ class DepthPrior:
         if missing:
             raise SlamPriorError(f"DepthPrior: metadata lacks {missing}; pass the checkpoint's metadata")
         self.device = resolve_device(device)
-        self.model = model.to(self.device).eval()
+        # channels_last: oneDNN convolutions without layout reorders (ViT-S bf16 on the 2-core CPU: 1.8 → 1.2 s)
+        self.model = model.to(self.device, memory_format=torch.channels_last).eval()
         self.metadata = dict(metadata)
         self.batch_size = batch_size  # images per forward pass
         uses_bf16(self.device, precision)  # rejects an unknown precision here rather than at the first image
@@ -131,7 +132,7 @@ class DepthPrior:
             x, layout = recipe.prepare(image, scale, cfg.input_size)
             tensors.append(x)
             layouts.append(layout)
-        batch = torch.stack(tensors).to(self.device)
+        batch = torch.stack(tensors).to(self.device).contiguous(memory_format=torch.channels_last)
         with torch.inference_mode(), autocast(self.device, self.precision):
             out = self.model(batch, all_iterations=False)
         keys = ("depth", "confidence", "normal", "kappa")

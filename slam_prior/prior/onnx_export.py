@@ -94,7 +94,7 @@ class OnnxNetwork:
         self.metadata = {"cstm_mode": props["cstm_mode"], "canonical_focal": float(props["canonical_focal"]),
                          "training_data": f"ONNX export {path.name}", "metrics": {}}
 
-    def to(self, device):
+    def to(self, device, memory_format=None):  # the torch Module signature; the layout is onnxruntime's
         if torch.device(device).type != "cpu":
             raise SlamPriorError("an ONNX depth prior runs on the CPU (onnxruntime's CPU provider)")
         return self
@@ -103,7 +103,7 @@ class OnnxNetwork:
         return self
 
     def __call__(self, image: torch.Tensor, all_iterations: bool = False) -> dict:
-        outputs = self.session.run(list(OUTPUTS), {"image": image.float().cpu().numpy()})
+        outputs = self.session.run(list(OUTPUTS), {"image": np.ascontiguousarray(image.float().cpu().numpy())})
         return {k: torch.from_numpy(v) for k, v in zip(OUTPUTS, outputs, strict=True)}
 
 
