@@ -124,6 +124,7 @@ def test_own_format_round_trip(tmp_path):
     for key, value in model.state_dict().items():
         assert torch.equal(loaded[key], value), key
     x = torch.randn(1, 3, 196, 644)
+    model = model.to(memory_format=torch.channels_last)  # as DepthPrior runs it: the same convolution kernels
     with torch.no_grad():
         assert torch.equal(prior.model(x)["depth"], model(x)["depth"])
     with pytest.raises(SlamPriorError, match="tiny model, but vit_small was requested"):
