@@ -30,6 +30,7 @@ from slam_prior.evaluation.trajectory import alignment_for_prior
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import write_kitti, write_tum
 from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_cloud
+from slam_prior.mapping.export import simplify_mesh
 from slam_prior.mapping.prior_depth import CorrectedPriorDepths, KeyframePriors
 from slam_prior.prefetch import frames_with_predictions
 from slam_prior.priors import Prior, make_prior
@@ -256,6 +257,7 @@ class PipelineOptions:
     map: bool = True  # fuse the keyframes into a TSDF and export it
     voxel_size: float | None = None  # metres; None: from the keyframe depths
     map_depth: str = "prior"  # what the map fuses: "prior" (corrected to the BA) or "ba"; see map_depths
+    mesh_triangles: int | None = None  # decimate the written mesh to at most this many triangles
     viewer: str | None = None  # see slam_prior.viz.make_visualizer
     device: str = "cpu"  # of the depth network
     progress: bool = True
@@ -269,9 +271,10 @@ class WrittenMap:
 
 
 def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None, out: Path,
-              viz: Visualizer, source: str = "prior") -> WrittenMap | None:
-    """Fuse, extract and write the keyframe map; return it, or None (with a warning) when there is
-    nothing to fuse or Open3D fails: the trajectory and the metrics do not depend on the map."""
+              viz: Visualizer, source: str = "prior", max_triangles: int | None = None) -> WrittenMap | None:
+    """Fuse, extract and write the keyframe map (the mesh decimated to `max_triangles` when given; the point
+    cloud keeps every vertex); return it, or None (with a warning) when there is nothing to fuse or Open3D
+    fails: the trajectory and the metrics do not depend on the map."""
     if len(summary.result.keyframe_indices) == 0:
         logger.warning("map: the run kept no keyframe; no map written")
         return None
@@ -285,8 +288,12 @@ def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | 
         if len(mesh.vertices) == 0:
             logger.warning("map: no surface was fused (no valid keyframe depth in range); no map written")
             return None
-        write_mesh(out / "map_mesh.ply", mesh)
         write_point_cloud(out / "map_points.ply", tsdf.extract_point_cloud())
+        exported = mesh if max_triangles is None else simplify_mesh(mesh, max_triangles)
+        if exported is not mesh:
+            logger.info("map: mesh simplified from %d to %d triangles (the metrics use the full mesh)",
+                        len(mesh.triangles), len(exported.triangles))
+        write_mesh(out / "map_mesh.ply", exported)
     except RuntimeError as exc:  # Open3D reports its failures as RuntimeError
         logger.warning("map: Open3D failed (%s); no map written (the trajectory and metrics are)", exc)
         return None
@@ -323,10 +330,11 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
                            progress=options.progress, visualizer=viz, device=options.device,
                            prefetch=options.prefetch,
                            extra_settings={"map": options.map, "voxel_size": options.voxel_size,
-                                           "map_depth": options.map_depth,
+                                           "map_depth": options.map_depth, "mesh_triangles": options.mesh_triangles,
                                            **(extra_settings or {})})
         viz.log_trajectory("estimate", summary.trajectory)
-        written = write_map(summary, frames, options.voxel_size, out, viz, options.map_depth) if options.map else None
+        written = (write_map(summary, frames, options.voxel_size, out, viz, options.map_depth, options.mesh_triangles)
+                   if options.map else None)
         mesh = None if written is None else written.mesh
         metrics = None
         if summary.ground_truth is not None:

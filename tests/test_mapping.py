@@ -6,6 +6,7 @@ from slam_prior import SlamPriorError
 from slam_prior.camera import Pinhole
 from slam_prior.evaluation.reconstruction import Views, reconstruction_metrics, seen_points
 from slam_prior.mapping import TSDFMap, write_mesh, write_point_cloud
+from slam_prior.mapping.export import simplify_mesh
 
 K = Pinhole(120.0, 120.0, 79.5, 59.5, 160, 120)
 CENTRE = np.array([0.0, 0.0, 3.0])  # sphere in world coordinates, metres
@@ -79,6 +80,19 @@ def test_mesh_export_round_trip_and_reconstruction_metrics(sphere_map, tmp_path)
     assert result.accuracy < 0.015 and result.precision > 0.95
     assert 0.4 < result.recall < 0.9  # the far side of the sphere was never seen
     assert list(tmp_path.iterdir()) and not any(p.name.startswith(".") for p in tmp_path.iterdir())
+
+
+def test_simplified_mesh_keeps_the_surface_and_its_colours(sphere_map):
+    mesh = sphere_map.extract_mesh()
+    simple = simplify_mesh(mesh, 2000)
+    assert 1000 < len(simple.triangles) <= 2000 < len(mesh.triangles)
+    radial = np.abs(np.linalg.norm(np.asarray(simple.vertices) - CENTRE, axis=1) - RADIUS)
+    assert np.median(radial) < 0.01  # voxel 4 cm
+    np.testing.assert_allclose(np.median(np.asarray(simple.vertex_colors), axis=0), [200 / 255, 60 / 255, 30 / 255],
+                               atol=0.02)
+    assert simplify_mesh(simple, 5000) is simple
+    with pytest.raises(SlamPriorError, match="at least 1"):
+        simplify_mesh(mesh, 0)
 
 
 def test_reconstruction_metrics_against_hand_computed_values():

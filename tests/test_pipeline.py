@@ -138,8 +138,10 @@ def test_ground_truth_at_some_frames_is_evaluated_at_those(sequence_dir, tmp_pat
 def test_room_map_from_the_corrected_prior_beats_the_ba_depth(tmp_path):
     root = write_kitti_layout(make_sequence("indoor", frames=20, seed=5), tmp_path / "room", progress=False)
     fscore = {}
-    for source in ("prior", "ba"):
-        result = run_pipeline(open_dataset(root, kind="kitti"), options(map_depth=source), tmp_path / source)
-        fscore[source] = result.metrics["reconstruction"]["fscore"]
+    for source, triangles in (("prior", None), ("ba", 3000)):
+        result = run_pipeline(open_dataset(root, kind="kitti"), options(map_depth=source, mesh_triangles=triangles),
+                              tmp_path / source)
+        fscore[source] = result.metrics["reconstruction"]["fscore"]  # of the full mesh
+    assert len(o3d.io.read_triangle_mesh(str(tmp_path / "ba" / "map_mesh.ply")).triangles) <= 3000
     # measured F-score at 2 voxels (5 cm) over the seen surface: 0.949 from the prior, 0.928 from the BA depth
     assert fscore["prior"] > 0.93 and fscore["prior"] > fscore["ba"] + 0.01

@@ -33,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     output.add_argument("--map-depth", choices=["prior", "ba"], default="prior",
                         help="what the map fuses: prior (the depth prior at the working resolution, corrected to "
                              "the BA depth; the default when there is a prior) or ba (the BA depth, 1/8 resolution)")
+    output.add_argument("--mesh-triangles", type=int, metavar="N",
+                        help="decimate map_mesh.ply to at most N triangles (quadric error); map_points.ply keeps all")
     output.add_argument("--voxel", type=float, help="TSDF voxel size in metres (default: from the depths)")
     output.add_argument("--viewer", default="none",
                         help="none, rerun (spawn a viewer), rerun:FILE.rrd (save a recording) or "
@@ -40,6 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.mesh_triangles is not None and args.mesh_triangles < 1:
+        from slam_prior.errors import SlamPriorError
+
+        raise SlamPriorError(f"--mesh-triangles must be at least 1, got {args.mesh_triangles}")
     dataset = open_dataset_from_args(args)
     print(dataset.describe())
     if args.out is None:
@@ -56,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
                         prior_confidence=not args.no_prior_confidence)
     options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=not args.no_map,
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device,
-                              prefetch=not args.no_prefetch, map_depth=args.map_depth)
+                              prefetch=not args.no_prefetch, map_depth=args.map_depth,
+                              mesh_triangles=args.mesh_triangles)
     result = run_pipeline(dataset, options, args.out, extra_settings={"dataset": str(args.path)})
     summary = result.summary
     print(f"{len(summary.trajectory)} frames, {len(summary.result.keyframe_indices)} keyframes, "

@@ -24,3 +24,15 @@ def write_point_cloud(path: str | Path, cloud: o3d.geometry.PointCloud) -> Path:
             raise SlamPriorError(f"{path}: Open3D could not write the point cloud (is the suffix .ply/.pcd?)")
 
     return atomic_write(path, write)
+
+
+def simplify_mesh(mesh: o3d.geometry.TriangleMesh, max_triangles: int) -> o3d.geometry.TriangleMesh:
+    """The mesh decimated to at most `max_triangles` by quadric error (Open3D), vertex colours kept and
+    normals recomputed; the mesh itself when it is already small enough."""
+    if max_triangles < 1:
+        raise SlamPriorError(f"mesh simplification: max_triangles must be at least 1, got {max_triangles}")
+    if len(mesh.triangles) <= max_triangles:
+        return mesh
+    simple = mesh.simplify_quadric_decimation(target_number_of_triangles=int(max_triangles))
+    simple.compute_vertex_normals()
+    return simple
