@@ -131,6 +131,8 @@ def run_slam(
                 if is_keyframe and prediction is not None:
                     keyframe_priors = keyframe_priors or KeyframePriors(system.camera.size)
                     keyframe_priors.put(frame.index, prediction)
+                    # the live map grows by each keyframe's prior depth at its tracked pose
+                    viz.log_keyframe_depth(frame.index, prediction.depth, frame.rgb, frame.intrinsics, pose)
                 viz.log_frame(frame, prediction)
                 viz.log_pose(frame, pose, is_keyframe)
                 bar.update(1)

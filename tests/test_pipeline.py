@@ -145,3 +145,21 @@ def test_room_map_from_the_corrected_prior_beats_the_ba_depth(tmp_path):
     assert len(o3d.io.read_triangle_mesh(str(tmp_path / "ba" / "map_mesh.ply")).triangles) <= 3000
     # measured F-score at 2 voxels (5 cm) over the seen surface: 0.949 from the prior, 0.928 from the BA depth
     assert fscore["prior"] > 0.93 and fscore["prior"] > fscore["ba"] + 0.01
+
+
+def test_the_live_view_grows_by_each_keyframe_prior_depth(sequence_dir):
+    from slam_prior.pipeline import run_slam
+    from slam_prior.viz import NullVisualizer
+
+    class KeyframeSpy(NullVisualizer):
+        def __init__(self):
+            self.keyframes = []
+
+        def log_keyframe_depth(self, index, depth, rgb, intrinsics, T_wc):
+            assert depth.shape == rgb.shape[:2] == (intrinsics.height, intrinsics.width)
+            self.keyframes.append(index)
+
+    spy = KeyframeSpy()
+    summary = run_slam(open_dataset(sequence_dir, kind="kitti"), "gt", SlamConfig(), progress=False, visualizer=spy)
+    assert set(summary.result.keyframe_indices) <= set(spy.keyframes)
+    assert spy.keyframes == sorted(set(spy.keyframes)) and spy.keyframes[0] == 0
