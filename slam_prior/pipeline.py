@@ -63,8 +63,7 @@ class RunSummary:
     def estimate_at_ground_truth(self) -> Trajectory:
         """The estimate at the frames with ground truth, relative to the first of them (the ground truth's
         frame): all frames when every frame has ground truth."""
-        keep = self.gt_frames
-        return Trajectory(self.trajectory.timestamps[keep], self.trajectory.poses[keep]).relative_to_first()
+        return self.trajectory.at(self.gt_frames).relative_to_first()
 
 
 def config_dict(config: SlamConfig) -> dict:

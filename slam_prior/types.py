@@ -97,6 +97,10 @@ class Trajectory:
         """(N, 3, 3) camera-to-world rotations."""
         return self.poses[:, :3, :3].copy()
 
+    def at(self, indices) -> Trajectory:
+        """The poses at `indices` (positions in this trajectory), in their order."""
+        return Trajectory(self.timestamps[indices], self.poses[indices], dict(self.meta))
+
     def relative_to_first(self) -> Trajectory:
         """The same trajectory expressed in the frame of its first camera (first pose = identity)."""
         if len(self) == 0:

@@ -28,7 +28,6 @@ def run(args: argparse.Namespace) -> int:
     from slam_prior.evaluation.trajectory import alignment_for_prior
     from slam_prior.pipeline import ground_truth_at, write_run
     from slam_prior.priors import make_prior
-    from slam_prior.types import Trajectory
     from third_party_adapters import droid_bridge
 
     droid_bridge.require()  # fail before the dataset and the prior are loaded
@@ -48,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
                                            "frames": len(trajectory), "dataset": str(args.path)})
     ground_truth, gt_frames = ground_truth_at(trajectory, gt_poses)
     if ground_truth is not None:
-        estimate = Trajectory(trajectory.timestamps[gt_frames], trajectory.poses[gt_frames]).relative_to_first()
+        estimate = trajectory.at(gt_frames).relative_to_first()
         summary = odometry_summary(evaluate_odometry(ground_truth, estimate, alignment_for_prior(args.prior)))
         write_json(out / "metrics.json", {"trajectory": summary})
         print(f"against the ground truth (metric, no alignment): ATE {summary['ate_rmse']:.3f} m")

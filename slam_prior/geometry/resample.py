@@ -13,3 +13,11 @@ def masked_area_resize(values: np.ndarray, valid: np.ndarray, size: tuple[int, i
     mass = cv2.resize(valid, size, interpolation=cv2.INTER_AREA)
     total = cv2.resize(np.where(valid > 0, values, 0.0).astype(np.float64), size, interpolation=cv2.INTER_AREA)
     return np.where(mass > 0, total / np.maximum(mass, 1e-12), 0.0), mass
+
+
+def mean_inverse_depth(depth: np.ndarray, valid: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(mean inverse depth of the valid pixels over each target pixel's footprint, valid fraction) at
+    `size` = (W, H): a depth map resampled as the BA sees depth, in inverse depth. `valid` must exclude
+    depths ≤ 0."""
+    inverse = np.where(valid, 1.0 / np.where(valid, depth, 1.0), 0.0)
+    return masked_area_resize(inverse, valid, size)

@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from slam_prior.geometry.resample import masked_area_resize
+from slam_prior.geometry.resample import mean_inverse_depth
 from slam_prior.types import DepthPrediction
 
 
@@ -80,8 +80,7 @@ def corrected_prior_depth(prior_depth: np.ndarray, confidence: np.ndarray | None
         good = valid & np.isfinite(confidence) & (confidence > 0)
         if good.any():
             valid = good & (confidence >= settings.min_confidence * float(np.median(confidence[good])))
-    inverse = np.where(valid, 1.0 / np.where(valid, prior_depth, 1.0), 0.0)
-    prior_inv_ba, mass = masked_area_resize(inverse, valid, (ba_disp.shape[1], ba_disp.shape[0]))
+    prior_inv_ba, mass = mean_inverse_depth(prior_depth, valid, (ba_disp.shape[1], ba_disp.shape[0]))
     usable = mass >= 0.5 if supported is None else (mass >= 0.5) & supported
     fitted = correction_field(prior_inv_ba, ba_disp, usable, settings)
     if fitted is None:
@@ -108,7 +107,7 @@ class KeyframePriors:
     def put(self, frame_index: int, prediction: DepthPrediction) -> None:
         depth = np.asarray(prediction.depth, dtype=np.float64)
         valid = np.isfinite(depth) & (depth > 0)
-        inverse, mass = masked_area_resize(np.where(valid, 1.0 / np.where(valid, depth, 1.0), 0.0), valid, self.size)
+        inverse, mass = mean_inverse_depth(depth, valid, self.size)
         ok = (mass >= 0.5) & (inverse > 0)
         arrays = {"depth": np.where(ok, 1.0 / np.where(ok, inverse, 1.0), 0.0).astype(np.float16)}
         if prediction.confidence is not None:

@@ -18,7 +18,7 @@ import torch
 from slam_prior.camera import Pinhole
 from slam_prior.errors import SlamPriorError
 from slam_prior.geometry import lie
-from slam_prior.geometry.resample import masked_area_resize
+from slam_prior.geometry.resample import masked_area_resize, mean_inverse_depth
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.backend import BackendOptions, global_ba
 from slam_prior.slam.correspondence import CorrespondenceSource, DisFlow, DisFlowOptions
@@ -174,7 +174,6 @@ class SlamSystem:
                 f"{self.input_camera.width}×{self.input_camera.height}; predict at the input size"
             )
         valid = np.isfinite(depth) & (depth > 0)
-        inv = np.where(valid, 1.0 / np.where(valid, depth, 1.0), 0.0)
         conf = np.ones_like(depth)
         if self.config.prior_confidence and prediction.confidence is not None:
             raw = np.asarray(prediction.confidence, dtype=np.float64)
@@ -182,7 +181,7 @@ class SlamSystem:
             scale = float(np.median(raw[good])) if good.any() else 1.0
             conf = np.where(good, np.clip(raw / scale, 0.0, 2.0), 0.0)
             valid = good
-        inv_ba, mass = masked_area_resize(inv, valid, self.ba_camera.size)
+        inv_ba, mass = mean_inverse_depth(depth, valid, self.ba_camera.size)
         conf_ba, _ = masked_area_resize(conf, valid, self.ba_camera.size)
         ok = (mass >= 0.5) & (inv_ba > 0)
         prior = np.where(ok, inv_ba, 0.0)
