@@ -55,7 +55,7 @@ def score(gt: Trajectory, est: Trajectory, mode: str) -> tuple[float, float, flo
 def window_study(frame_list, sizes, frames: int) -> list[dict]:
     rows = []
     for size in sizes:
-        config = SlamConfig(frontend=FrontendOptions(window=size), backend=False, refine_filled=False)
+        config = SlamConfig(frontend=FrontendOptions(window=size), run_global_ba=False, refine_filled=False)
         summary = run_slam(frame_list[:frames], "gt", config, progress=False)
         stats = summary.result.stats
         keyframes = len(summary.result.keyframe_indices)

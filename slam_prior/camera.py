@@ -16,6 +16,13 @@ from slam_prior.errors import SlamPriorError
 DISTORTION_LENGTHS = (0, 4, 5)  # none, (k1, k2, p1, p2) or (k1, k2, p1, p2, k3): OpenCV's model
 
 
+def pixel_coordinates(height: int, width: int, dtype=np.float64) -> np.ndarray:
+    """(H, W, 2) pixel-centre coordinates (u, v) of an H × W image (numpy; the torch twin is
+    `geometry.projective.pixel_grid`)."""
+    u, v = np.meshgrid(np.arange(width, dtype=dtype), np.arange(height, dtype=dtype))
+    return np.stack([u, v], axis=-1)
+
+
 @dataclass(frozen=True)
 class Pinhole:
     """Pinhole intrinsics in pixels of an image of `width` × `height` pixels, optionally with the lens
@@ -110,6 +117,12 @@ class Pinhole:
     def as_tuple(self) -> tuple[float, float, float, float]:
         return self.fx, self.fy, self.cx, self.cy
 
+    def as_tensor(self, dtype=None):
+        """torch tensor (4,) [fx, fy, cx, cy], the form the torch geometry takes (default float64)."""
+        import torch
+
+        return torch.tensor(self.as_tuple(), dtype=dtype or torch.float64)
+
     # ----------------------------------------------------------------- image operations
     def resize(self, width: int, height: int) -> Pinhole:
         """Intrinsics of the image resized to `width` × `height` (half-pixel-centre convention)."""
@@ -122,6 +135,12 @@ class Pinhole:
     def scale(self, factor: float) -> Pinhole:
         """Resize by `factor`; the new size is rounded to whole pixels and the intrinsics follow exactly."""
         return self.resize(max(1, round(self.width * factor)), max(1, round(self.height * factor)))
+
+    def subsample(self, step: int) -> Pinhole:
+        """Intrinsics of `image[::step, ::step]`: it keeps the pixels u = 0, step, 2·step…, so u' = u / step
+        (unlike an area resize, whose pixels are block centres)."""
+        return Pinhole(self.fx / step, self.fy / step, self.cx / step, self.cy / step,
+                       -(-self.width // step), -(-self.height // step), self.dist)
 
     def crop(self, left: int, top: int, width: int, height: int) -> Pinhole:
         """Intrinsics of the window [left, left+width) × [top, top+height). Inverse: `pad`."""
@@ -154,12 +173,19 @@ class Pinhole:
 
     def pixel_grid(self) -> np.ndarray:
         """(H, W, 2) array of pixel-centre coordinates (u, v)."""
-        u, v = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64))
-        return np.stack([u, v], axis=-1)
+        return pixel_coordinates(self.height, self.width)
+
+    def ray_axes(self, dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
+        """The separable rays: x = (u − cx)/fx of every column (1, W) and y = (v − cy)/fy of every row (H, 1)."""
+        x = (np.arange(self.width, dtype=dtype) - self.cx) / self.fx
+        y = (np.arange(self.height, dtype=dtype) - self.cy) / self.fy
+        return x[None, :], y[:, None]
 
     def rays(self) -> np.ndarray:
         """(H, W, 3) camera-frame rays with z = 1 through each pixel centre."""
-        return self.unproject(self.pixel_grid(), np.ones((self.height, self.width)))
+        x, y = self.ray_axes()
+        shape = (self.height, self.width)
+        return np.stack([np.broadcast_to(x, shape), np.broadcast_to(y, shape), np.ones(shape)], axis=-1)
 
     def unproject_depth(self, depth: np.ndarray) -> np.ndarray:
         """A z-depth map (H, W) in metres -> camera-frame point map (H, W, 3)."""

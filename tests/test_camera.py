@@ -61,6 +61,34 @@ def test_unproject_depth_map_and_rays():
         small.unproject_depth(np.ones((2, 2)))
 
 
+def test_subsample_matches_strided_pixels_of_a_projected_cloud():
+    rng = np.random.default_rng(1)
+    uv = rng.integers(0, [1242, 375], size=(50, 2)) // 3 * 3  # pixels that image[::3, ::3] keeps
+    points = K.unproject(uv.astype(np.float64), rng.uniform(2, 60, size=50))
+    small = K.subsample(3)
+    uv_small, _ = small.project(points)
+    np.testing.assert_allclose(uv_small, uv / 3, atol=1e-9)
+    assert small.size == np.zeros((375, 1242))[::3, ::3].shape[::-1]
+
+
+def test_separable_rays_numpy_and_torch_agree_with_unproject():
+    import torch
+
+    from slam_prior.geometry.projective import normalized_coordinates
+
+    small = Pinhole(50.0, 40.0, 10.3, 6.7, 21, 13)
+    expected = small.unproject(small.pixel_grid(), np.ones((13, 21)))
+    np.testing.assert_allclose(small.rays(), expected, atol=1e-15)
+    x, y = small.ray_axes(np.float32)
+    assert x.dtype == np.float32 and x.shape == (1, 21) and y.shape == (13, 1)
+    tx, ty = normalized_coordinates(13, 21, small.as_tensor())
+    assert small.as_tensor().dtype == torch.float64 and tx.shape == (13, 21)
+    np.testing.assert_allclose(np.stack([tx.numpy(), ty.numpy()], -1), expected[..., :2], atol=1e-15)
+    batch = torch.stack([small.as_tensor(), small.resize(42, 26).as_tensor()])
+    bx, _ = normalized_coordinates(13, 21, batch)
+    assert bx.shape == (2, 13, 21) and torch.equal(bx[0], tx)
+
+
 @pytest.mark.parametrize(
     "values, match",
     [

@@ -49,9 +49,11 @@ def test_hat_is_the_cross_product():
     np.testing.assert_allclose(out.numpy(), np.cross(a, b), atol=1e-12)
 
 
-def test_unknown_backend_is_rejected():
-    with pytest.raises(SlamPriorError, match="backend"):
-        lie.use_backend("sophus")
+def test_unknown_lie_library_is_rejected():
+    from slam_prior.slam.se3_library import se3_library
+
+    with pytest.raises(SlamPriorError, match="Lie group library 'sophus'"):
+        se3_library("sophus")
 
 
 def test_matrix_matches_pypose():
@@ -61,16 +63,16 @@ def test_matrix_matches_pypose():
     np.testing.assert_allclose(lie.matrix(T).numpy(), pp.SE3(T).matrix().numpy(), atol=1e-12)
 
 
-def test_lietorch_backend_is_optional():
+def test_lietorch_is_optional_and_chosen_per_system():
     import importlib.util
 
-    import slam_prior.geometry.lie as module
+    from slam_prior.slam import SlamConfig, SlamSystem
 
     if importlib.util.find_spec("lietorch") is not None:
         pytest.skip("a lietorch package is installed here")
     with pytest.raises(SlamPriorError, match="princeton-vl"):
-        lie.use_backend("lietorch")
-    assert module._BACKEND is None  # still on pypose
+        SlamSystem(SlamConfig(lie_library="lietorch"))
+    assert SlamSystem().se3 is lie  # a later system is not affected: nothing process-wide was switched
 
 
 def test_the_core_does_not_import_third_party_adapters():

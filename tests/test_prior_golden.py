@@ -148,10 +148,13 @@ def test_large_models_cases_a_and_c(variant):
 
 
 def test_untrained_model_builds_for_every_size():
+    """Every official size builds with the parameter count its manifest records."""
+    missing = [name for name in ("vit_small", "vit_large", "vit_giant2")
+               if not (METRIC3D / f"manifest_{name}.json").is_file()]
+    if missing:
+        pytest.skip(f"manifests of {missing} not found in {METRIC3D}")
     with torch.device("meta"):
         sizes = {name: sum(p.numel() for p in build_model(name).parameters()) for name in
                  ("vit_small", "vit_large", "vit_giant2")}
-    manifests = {name: json.loads((METRIC3D / f"manifest_{name}.json").read_text()) for name in sizes
-                 if (METRIC3D / f"manifest_{name}.json").is_file()}
-    for name, manifest in manifests.items():
-        assert sizes[name] == manifest["n_params"], name
+    for name, size in sizes.items():
+        assert size == json.loads((METRIC3D / f"manifest_{name}.json").read_text())["n_params"], name

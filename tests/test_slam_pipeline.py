@@ -51,3 +51,35 @@ def test_run_command_gt_prior_without_ground_truth_is_an_input_error(tmp_path, c
     assert code == 2
     assert "ground-truth depth" in capsys.readouterr().err
     assert not (tmp_path / "out" / "trajectory_kitti.txt").exists()
+
+
+def test_run_config_replays_a_run(tmp_path, capsys):
+    folder = _image_folder(tmp_path / "images")
+    first = tmp_path / "first"
+    assert main(["run", str(folder), "--fx", "185", "--stride", "2", "--keyframe-flow", "3", "--no-global-ba",
+                 "--no-map", "--no-prefetch", "--out", str(first)]) == 0
+    saved = yaml.safe_load((first / "config.yaml").read_text())
+    assert saved["dataset"]["fx"] == 185 and saved["dataset"]["stride"] == 2 and saved["prefetch"] is False
+    assert saved["slam"]["keyframe_flow"] == 3 and saved["slam"]["run_global_ba"] is False
+    again = tmp_path / "again"
+    assert main(["run", "--config", str(first / "config.yaml"), "--out", str(again)]) == 0
+    assert yaml.safe_load((again / "config.yaml").read_text()) == saved
+    np.testing.assert_array_equal(read_kitti(again / "trajectory_kitti.txt").poses,
+                                  read_kitti(first / "trajectory_kitti.txt").poses)
+    # an option given with --config overrides the recorded one
+    third = tmp_path / "third"
+    assert main(["run", "--config", str(first / "config.yaml"), "--keyframe-flow", "5", "--out", str(third)]) == 0
+    changed = yaml.safe_load((third / "config.yaml").read_text())
+    assert changed["slam"]["keyframe_flow"] == 5 and changed["dataset"] == saved["dataset"]
+
+
+def test_run_config_that_is_not_a_run_config_is_an_input_error(tmp_path, capsys):
+    bad = tmp_path / "config.yaml"
+    bad.write_text("slam: {window_size: 3}\n")
+    assert main(["run", "--config", str(bad), "--out", str(tmp_path / "out")]) == 2
+    assert "unknown settings ['window_size']" in capsys.readouterr().err
+    bad.write_text("prior: gt\n")
+    assert main(["run", "--config", str(bad)]) == 2
+    assert "not a run config" in capsys.readouterr().err
+    assert main(["run", "--fx", "100"]) == 2
+    assert "give the sequence PATH" in capsys.readouterr().err

@@ -1,8 +1,8 @@
 """SE3 operations through princeton-vl lietorch (https://github.com/princeton-vl/lietorch), optional.
 
 Same data layout as slam_prior.geometry.lie ([tx, ty, tz, qx, qy, qz, qw], tangent [v, ω]). Only
-imported by `slam_prior.geometry.lie.use_backend("lietorch")`. The PyPI package named `lietorch` is
-an unrelated project; `require()` tells them apart.
+imported by `slam_prior.slam.se3_library.se3_library("lietorch")`, for a SlamSystem whose config names
+it. The PyPI package named `lietorch` is an unrelated project; `require()` tells them apart.
 """
 
 from __future__ import annotations
@@ -46,7 +46,3 @@ def compose(A, B):
 
 def inverse(T):
     return _lietorch().SE3(T).inv().data
-
-
-def matrix(T):
-    return _lietorch().SE3(T).matrix()

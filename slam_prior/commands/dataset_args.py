@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from slam_prior.datasets import KINDS, FrameSequence, open_dataset
 
+DATASET_SETTINGS = ("path", "dataset", "sequence", "start", "end", "stride", "fx", "fy", "cx", "cy", "dist", "camera")
 
-def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("path", help="sequence folder (KITTI, TUM RGB-D, image folder) or video file")
+
+def add_dataset_arguments(parser: argparse.ArgumentParser, path_optional: bool = False) -> None:
+    parser.add_argument("path", nargs="?" if path_optional else None,
+                        help="sequence folder (KITTI, TUM RGB-D, image folder) or video file")
     group = parser.add_argument_group("dataset")
     group.add_argument("--dataset", default="auto", choices=["auto", *KINDS], help="loader (default: detect)")
     group.add_argument("--sequence", help="KITTI sequence id when PATH is a KITTI root (e.g. 00)")
@@ -34,6 +38,14 @@ def distortion(text: str) -> tuple[float, ...]:
     if len(values) not in (4, 5):
         raise argparse.ArgumentTypeError(f"{text!r}: give 4 or 5 numbers k1,k2,p1,p2[,k3], not {len(values)}")
     return values
+
+
+def dataset_settings(args: argparse.Namespace) -> dict:
+    """The dataset options as plain values (the `dataset:` section of a run's config.yaml), path absolute."""
+    out = {name: getattr(args, name) for name in DATASET_SETTINGS}
+    out["path"] = str(Path(args.path).resolve())
+    out["dist"] = None if args.dist is None else list(args.dist)
+    return out
 
 
 def open_dataset_from_args(args: argparse.Namespace) -> FrameSequence:

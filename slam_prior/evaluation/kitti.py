@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slam_prior.errors import SlamPriorError
+from slam_prior.evaluation.pose_pairs import check_pose_pairs
 from slam_prior.types import Trajectory
 
 logger = logging.getLogger(__name__)
@@ -108,13 +109,7 @@ def segment_errors(gt: Trajectory | np.ndarray, est: Trajectory | np.ndarray) ->
     """Errors of all devkit segments of one sequence. Both trajectories: one pose per frame, T_wc."""
     gt_poses = _poses(gt, "ground-truth")
     est_poses = _poses(est, "estimated")
-    if len(gt_poses) != len(est_poses):
-        raise SlamPriorError(
-            f"KITTI metric: the ground truth has {len(gt_poses)} poses but the estimate has {len(est_poses)}; "
-            "the metric needs one estimated pose per ground-truth frame (write a pose for every frame)"
-        )
-    if len(gt_poses) < 2:
-        raise SlamPriorError(f"KITTI metric: need at least 2 poses, got {len(gt_poses)}")
+    check_pose_pairs(len(gt_poses), len(est_poses), "KITTI metric")
     dist = trajectory_distances(gt_poses[:, :3, 3])
     firsts, lasts, lengths = [], [], []
     for first in range(0, len(gt_poses), STEP_FRAMES):

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slam_prior.errors import SlamPriorError
+from slam_prior.evaluation.pose_pairs import check_pose_pairs
 from slam_prior.io.trajectory import from_evo, to_evo
 from slam_prior.types import Trajectory
 
@@ -50,16 +51,6 @@ def alignment_for_prior(prior: str | None) -> str:
     return "sim3" if prior in (None, "none") else "none"
 
 
-def _check_pair(gt: Trajectory, est: Trajectory) -> None:
-    if len(gt) != len(est):
-        raise SlamPriorError(
-            f"trajectory evaluation: the ground truth has {len(gt)} poses but the estimate has {len(est)}; "
-            "give one estimated pose per ground-truth pose (or associate them by timestamp first)"
-        )
-    if len(gt) < 2:
-        raise SlamPriorError(f"trajectory evaluation: need at least 2 poses, got {len(gt)}")
-
-
 def associate(gt: Trajectory, est: Trajectory, max_diff: float = MAX_TIME_DIFF) -> tuple[Trajectory, Trajectory]:
     """Keep the pose pairs whose timestamps match within `max_diff` seconds (evo's association)."""
     from evo.core import sync
@@ -80,7 +71,7 @@ def align(gt: Trajectory, est: Trajectory, mode: str) -> tuple[Trajectory, Align
 
     if mode not in ALIGN_MODES:
         raise SlamPriorError(f"unknown alignment {mode!r}; choose one of {', '.join(ALIGN_MODES)}")
-    _check_pair(gt, est)
+    check_pose_pairs(len(gt), len(est), "trajectory evaluation")
     if mode == "none":
         return est, Alignment(mode, np.eye(3), np.zeros(3), 1.0)
     est_evo = to_evo(est)
@@ -105,7 +96,7 @@ def pose_errors(gt: Trajectory, est: Trajectory) -> PoseErrors:
     """Translation APE RMSE and RPE (consecutive frames) RMSE of an already aligned estimate."""
     from evo.core import metrics
 
-    _check_pair(gt, est)
+    check_pose_pairs(len(gt), len(est), "trajectory evaluation")
     pair = (to_evo(gt), to_evo(est))
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data(pair)

@@ -17,6 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from slam_prior.errors import SlamPriorError
+from slam_prior.geometry.projective import normalized_coordinates
 
 
 def intrinsics_tensor(intrinsics, batch: int, like: torch.Tensor) -> torch.Tensor:
@@ -33,14 +34,7 @@ def depth_to_points(depth: torch.Tensor, intrinsics) -> torch.Tensor:
     """z-depth B×1×H×W → camera-frame points B×3×H×W (the depth's unit)."""
     _check_depth(depth)
     b, _, h, w = depth.shape
-    k = intrinsics_tensor(intrinsics, b, depth)
-    v, u = torch.meshgrid(
-        torch.arange(h, dtype=depth.dtype, device=depth.device),
-        torch.arange(w, dtype=depth.dtype, device=depth.device),
-        indexing="ij",
-    )
-    x = (u[None] - k[:, 2, None, None]) / k[:, 0, None, None]
-    y = (v[None] - k[:, 3, None, None]) / k[:, 1, None, None]
+    x, y = normalized_coordinates(h, w, intrinsics_tensor(intrinsics, b, depth))
     return torch.stack([x, y, torch.ones_like(x)], dim=1) * depth
 
 

@@ -1,31 +1,13 @@
 """SE3 poses as torch tensors `[..., 7]` = [tx, ty, tz, qx, qy, qz, qw], tangent `[..., 6]` = [v, ω].
 
-The operations go through pypose by default; `use_backend("lietorch")` switches to princeton-vl
-lietorch (third_party_adapters/lietorch_backend.py) when it is installed. Perturbations are applied on
-the left, as in DROID-SLAM: T ← Exp(ξ)·T.
+exp / log / compose / inverse go through pypose (a SlamSystem may run them through princeton-vl lietorch
+instead, see slam/se3_library.py); the operations of the BA inner loop are closed forms written here.
+Perturbations are applied on the left, as in DROID-SLAM: T ← Exp(ξ)·T.
 """
 
 from __future__ import annotations
 
 import torch
-
-from slam_prior.errors import SlamPriorError
-
-_BACKEND = None  # None = pypose; otherwise a module with exp / log / compose / inverse / matrix
-
-
-def use_backend(name: str) -> None:
-    """Select the Lie group backend: "pypose" (default) or "lietorch" (needs princeton-vl lietorch)."""
-    global _BACKEND
-    if name == "pypose":
-        _BACKEND = None
-    elif name == "lietorch":
-        from third_party_adapters import lietorch_backend
-
-        lietorch_backend.require()
-        _BACKEND = lietorch_backend
-    else:
-        raise SlamPriorError(f"unknown Lie group backend {name!r}; use 'pypose' or 'lietorch'")
 
 
 def _pp():
@@ -43,30 +25,22 @@ def identity(n: int, dtype=torch.float64, device=None) -> torch.Tensor:
 
 def exp(xi: torch.Tensor) -> torch.Tensor:
     """Tangent [..., 6] ([v, ω]) -> pose [..., 7]."""
-    if _BACKEND is not None:
-        return _BACKEND.exp(xi)
     return _pp().se3(xi).Exp().tensor()
 
 
 def log(T: torch.Tensor) -> torch.Tensor:
     """Pose [..., 7] -> tangent [..., 6] ([v, ω])."""
-    if _BACKEND is not None:
-        return _BACKEND.log(T)
     return _pp().SE3(T).Log().tensor()
 
 
 def compose(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     """A·B for poses [..., 7] (broadcasting)."""
-    if _BACKEND is not None:
-        return _BACKEND.compose(A, B)
     pp = _pp()
     return (pp.SE3(A) * pp.SE3(B)).tensor()
 
 
 def inverse(T: torch.Tensor) -> torch.Tensor:
     """T⁻¹ for poses [..., 7]."""
-    if _BACKEND is not None:
-        return _BACKEND.inverse(T)
     return _pp().SE3(T).Inv().tensor()
 
 
@@ -76,8 +50,6 @@ def matrix(T: torch.Tensor) -> torch.Tensor:
     Written out rather than through pypose's `matrix()`, which acts on an identity batch and costs about
     a millisecond a call — too much in the inner loop of the BA.
     """
-    if _BACKEND is not None:
-        return _BACKEND.matrix(T)
     q = T[..., 3:] / T[..., 3:].norm(dim=-1, keepdim=True)
     x, y, z, w = q.unbind(-1)
     R = torch.stack([
@@ -110,11 +82,9 @@ def invert_matrix(M: torch.Tensor) -> torch.Tensor:
 def retract(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
     """Left update Exp(ξ)·T for poses [..., 7] and tangents [..., 6] ([v, ω]).
 
-    Written out for the pypose backend: the BA and the motion-only fit call this on a handful of poses
-    per iteration, where pypose's two calls (Exp, then the product) cost about 2.5 ms against ~0.1 ms.
+    Written out: the BA and the motion-only fit call this on a handful of poses per iteration, where
+    pypose's two calls (Exp, then the product) cost about 2.5 ms against ~0.1 ms.
     """
-    if _BACKEND is not None:
-        return compose(exp(xi), T)
     v, w = xi[..., :3], xi[..., 3:]
     theta2 = (w * w).sum(-1, keepdim=True)
     theta = theta2.sqrt()

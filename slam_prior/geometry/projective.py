@@ -34,7 +34,7 @@ class Reprojection:
 
 
 def pixel_grid(height: int, width: int, dtype=torch.float64, device=None) -> torch.Tensor:
-    """(H, W, 2) pixel-centre coordinates (u, v)."""
+    """(H, W, 2) pixel-centre coordinates (u, v) (torch; the numpy twin is `camera.pixel_coordinates`)."""
     v, u = torch.meshgrid(
         torch.arange(height, dtype=dtype, device=device),
         torch.arange(width, dtype=dtype, device=device),
@@ -43,13 +43,18 @@ def pixel_grid(height: int, width: int, dtype=torch.float64, device=None) -> tor
     return torch.stack([u, v], dim=-1)
 
 
+def normalized_coordinates(height: int, width: int, intrinsics: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """x = (u − cx)/fx and y = (v − cy)/fy of every pixel: intrinsics (..., 4) [fx, fy, cx, cy] → two
+    (..., H, W) tensors of the intrinsics' dtype (the torch form of `Pinhole.ray_axes`)."""
+    grid = pixel_grid(height, width, intrinsics.dtype, intrinsics.device)
+    k = intrinsics[..., None, None, :]
+    return (grid[..., 0] - k[..., 2]) / k[..., 0], (grid[..., 1] - k[..., 3]) / k[..., 1]
+
+
 def backproject(disps: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
     """Inverse depth maps (..., H, W) and [fx, fy, cx, cy] -> homogeneous points (..., H, W, 4)."""
-    fx, fy, cx, cy = intrinsics
-    grid = pixel_grid(disps.shape[-2], disps.shape[-1], disps.dtype, disps.device)
-    x = ((grid[..., 0] - cx) / fx).expand_as(disps)
-    y = ((grid[..., 1] - cy) / fy).expand_as(disps)
-    return torch.stack([x, y, torch.ones_like(disps), disps], dim=-1)
+    x, y = normalized_coordinates(disps.shape[-2], disps.shape[-1], intrinsics.to(disps))
+    return torch.stack([x.expand_as(disps), y.expand_as(disps), torch.ones_like(disps), disps], dim=-1)
 
 
 def reproject(

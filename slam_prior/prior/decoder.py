@@ -8,7 +8,7 @@ from torch import nn
 
 from slam_prior.prior.config import ModelConfig
 from slam_prior.prior.context import ContextEncoder
-from slam_prior.prior.fusion import Fusion
+from slam_prior.prior.dpt_fusion import Fusion
 from slam_prior.prior.reassemble import Reassemble
 from slam_prior.prior.state import depth_from_state, initial_depth_state, normalize_normal_kappa
 from slam_prior.prior.update import UpdateBlock, conv_head, convex_upsample

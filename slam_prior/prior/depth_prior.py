@@ -182,12 +182,10 @@ class DepthPrior:
 def unit_normals_facing_camera(xyz: np.ndarray, cam: Pinhole) -> np.ndarray:
     """3×H×W resampled normals → H×W×3 float32 unit vectors, flipped where they point away (n · ray > 0).
 
-    The ray through pixel (u, v) is ((u − cx)/fx, (v − cy)/fy, 1), as Pinhole.rays(), in separable form.
+    The ray through pixel (u, v) is ((u − cx)/fx, (v − cy)/fy, 1) (`Pinhole.ray_axes`, separable).
     """
     x, y, z = xyz
-    h, w = x.shape
-    ray_u = ((np.arange(w, dtype=np.float32) - cam.cx) / cam.fx)[None, :]
-    ray_v = ((np.arange(h, dtype=np.float32) - cam.cy) / cam.fy)[:, None]
+    ray_u, ray_v = cam.ray_axes(np.float32)
     norm = np.maximum(np.sqrt(x * x + y * y + z * z), np.float32(1e-12))
     scale = np.where(x * ray_u + y * ray_v + z > 0, np.float32(-1.0), np.float32(1.0)) / norm
     return np.stack([x * scale, y * scale, z * scale], axis=-1)

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import torch
 
 from slam_prior.slam.ba import BAOptions
-from slam_prior.slam.frontend import run_window_ba
 from slam_prior.slam.graph import FactorGraph, proximity_pairs
+from slam_prior.slam.window_ba import run_window_ba
 
 logger = logging.getLogger(__name__)
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from slam_prior.camera import pixel_coordinates
+
 
 class CorrespondenceSource(ABC):
     """Dense matcher between frames at the BA resolution."""
@@ -96,7 +98,8 @@ class DisFlow(CorrespondenceSource):
     def _seed(self, seed: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         """BA-resolution seed coordinates -> initial flow at the flow resolution (0 where unknown)."""
         h, w = seed.shape[:2]
-        init = np.nan_to_num(np.asarray(seed, np.float32) - _grid(h, w), nan=0.0, posinf=0.0, neginf=0.0)
+        init = np.nan_to_num(np.asarray(seed, np.float32) - pixel_coordinates(h, w, np.float32),
+                             nan=0.0, posinf=0.0, neginf=0.0)
         return np.ascontiguousarray(cv2.resize(init * self.factor, shape[::-1], interpolation=cv2.INTER_LINEAR))
 
     def _to_ba(self, forward, backward, feat_i: DisFeatures, feat_j: DisFeatures):
@@ -105,7 +108,7 @@ class DisFlow(CorrespondenceSource):
         o, f = self.options, self.factor
         h, w = feat_i.gradient.shape[:2]
         H, W = forward.shape[:2]
-        fine = _grid(H, W)
+        fine = pixel_coordinates(H, W, np.float32)
         to = fine + forward
         back = cv2.remap(backward, to[..., 0], to[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         fb = np.linalg.norm(forward + back, axis=-1)
@@ -116,7 +119,7 @@ class DisFlow(CorrespondenceSource):
         mass = cv2.resize(conf, (w, h), interpolation=cv2.INTER_AREA)
         flow = cv2.resize(forward * conf[..., None], (w, h), interpolation=cv2.INTER_AREA)
         flow = flow / np.maximum(mass, 1e-6)[..., None] / f
-        target = (_grid(h, w) + flow).astype(np.float32)
+        target = (pixel_coordinates(h, w, np.float32) + flow).astype(np.float32)
         gj = cv2.remap(feat_j.gradient, target[..., 0], target[..., 1], cv2.INTER_LINEAR,
                        borderMode=cv2.BORDER_REPLICATE)
         # an axis is only as reliable as the texture along it in both images
@@ -131,10 +134,10 @@ class DisFlow(CorrespondenceSource):
         by `init`, so DIS only finds the residual: its translation-only patches are biased where the flow
         stretches them (the close road under forward motion), and the warp removes most of that stretch."""
         H, W = init.shape[:2]
-        to = _grid(H, W) + init
+        to = pixel_coordinates(H, W, np.float32) + init
         warped = cv2.remap(feat_b.gray, to[..., 0], to[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         residual = self._dis.calc(feat_a.gray, warped, None)
-        at = _grid(H, W) + residual
+        at = pixel_coordinates(H, W, np.float32) + residual
         return residual + cv2.remap(init, at[..., 0], at[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     def match(self, feat_i: DisFeatures, feat_j: DisFeatures, seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -146,8 +149,3 @@ class DisFlow(CorrespondenceSource):
         forward = self._flow(feat_i, feat_j, self._seed(seed_ij, feat_i.gray.shape))
         backward = self._flow(feat_j, feat_i, self._seed(seed_ji, feat_j.gray.shape))
         return self._to_ba(forward, backward, feat_i, feat_j) + self._to_ba(backward, forward, feat_j, feat_i)
-
-
-def _grid(h: int, w: int) -> np.ndarray:
-    """(h, w, 2) float32 pixel-centre coordinates (u, v)."""
-    return np.stack(np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32)), -1)

@@ -33,10 +33,11 @@ class FrameRecord:
     is_keyframe: bool
 
 
-def interpolate(T0: torch.Tensor, T1: torch.Tensor, s: float) -> torch.Tensor:
-    """Pose a fraction s of the way from T0 to T1 (world-to-camera), along the SE3 geodesic."""
-    rel = lie.compose(T1, lie.inverse(T0))
-    return lie.compose(lie.exp(s * lie.log(rel)), T0)
+def interpolate(T0: torch.Tensor, T1: torch.Tensor, s: float, se3=lie) -> torch.Tensor:
+    """Pose a fraction s of the way from T0 to T1 (world-to-camera), along the SE3 geodesic; `se3` is the
+    Lie group library (slam/se3_library.py)."""
+    rel = se3.compose(T1, se3.inverse(T0))
+    return se3.compose(se3.exp(s * se3.log(rel)), T0)
 
 
 def fill(
@@ -45,8 +46,9 @@ def fill(
     source: CorrespondenceSource,
     intrinsics: torch.Tensor,
     refine: bool = True,
+    se3=lie,
 ) -> torch.Tensor:
-    """(F, 7) world-to-camera poses, one per record."""
+    """(F, 7) world-to-camera poses, one per record; `se3` is the Lie group library (slam/se3_library.py)."""
     out = torch.zeros(len(records), 7, dtype=torch.float64)
     next_key: list[int | None] = [None] * len(records)
     upcoming = None
@@ -64,7 +66,7 @@ def fill(
         if later is not None and later != k and buffer.segment[later] == buffer.segment[k]:
             t0, t1 = buffer.timestamp[k], buffer.timestamp[later]
             s = (rec.timestamp - t0) / (t1 - t0) if t1 > t0 else 0.0
-            pose = interpolate(buffer.poses[k], buffer.poses[later], min(max(s, 0.0), 1.0))
+            pose = interpolate(buffer.poses[k], buffer.poses[later], min(max(s, 0.0), 1.0), se3)
         if refine:
             pose = _refined(buffer, k, rec, pose, source, intrinsics)
         out[n] = pose

@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import dataclass
 
-import torch
-
-from slam_prior.slam.ba import BAOptions, dense_ba
+from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.graph import FactorGraph, proximity_pairs, temporal_pairs
-
-logger = logging.getLogger(__name__)
+from slam_prior.slam.window_ba import run_window_ba
 
 
 @dataclass
@@ -26,39 +22,6 @@ class FrontendOptions:
     # third one moved the poses by a median 8e-5 and left the gt t_rel of the 1089 m drive at 0.74-0.75 %
     init_iterations: int = 12  # extra BA iterations for the first pair of a monocular segment
     refresh_px: float = 0.5  # refresh an edge's matches only where the estimate misses them by more
-
-
-def run_window_ba(graph: FactorGraph, lo: int, last: int, ba: BAOptions, iterations: int, margin: int) -> float:
-    """BA over the keyframes the edges touch; poses before `lo` and segment starts stay fixed.
-
-    Retired edges with both ends ≥ lo − margin still contribute their stored residuals.
-    """
-    b = graph.buffer
-    edges = graph.edges_within(keep_retired_from=lo - margin)
-    keep = (edges.ii <= last) & (edges.jj <= last)
-    if not bool(keep.all()):
-        edges = edges.select(keep)
-    if len(edges) == 0:
-        return 0.0
-    first = int(torch.minimum(edges.ii.min(), edges.jj.min()))
-    idx = torch.arange(first, last + 1)
-    starts = torch.tensor([b.segment_start(int(k)) for k in idx])
-    fixed = (idx < lo) | (starts == idx)
-    if not bool((b.alpha[first:last + 1] > 0).any()):
-        # monocular: nothing but the poses fixes the scale, so once a segment has more than two
-        # keyframes its second one stays where the first BA put it (the baseline sets the scale)
-        fixed |= (idx == starts + 1) & (last > starts + 1)
-    options = BAOptions(**{**ba.__dict__, "iterations": iterations})
-    poses, disps, cost = dense_ba(
-        b.poses[idx], b.disps[idx], graph.intrinsics, edges.ii - first, edges.jj - first, edges.target,
-        edges.weight, fixed, prior=b.prior[idx], alpha=b.alpha[idx], options=options,
-    )
-    if not (torch.isfinite(poses).all() and torch.isfinite(disps).all()):
-        logger.warning("local BA over keyframes %d-%d diverged; keeping the previous estimate", first, last)
-        return float("nan")
-    b.poses[idx] = poses
-    b.disps[idx] = disps
-    return cost
 
 
 class Frontend:

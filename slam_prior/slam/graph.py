@@ -49,9 +49,7 @@ def frame_distance(buffer: KeyframeBuffer, intrinsics: torch.Tensor, ii, jj, ste
     ii, jj = torch.as_tensor(ii), torch.as_tensor(jj)
     n = buffer.count
     disps = buffer.disps[:n, ::step, ::step]
-    intr = intrinsics.clone()
-    intr[2:] = (intr[2:] + 0.5) / step - 0.5
-    intr[:2] = intr[:2] / step
+    intr = intrinsics / step  # [::step] keeps the pixels u = 0, step, 2·step…: u' = u / step (Pinhole.subsample)
     out = []
     for a, b in ((ii, jj), (jj, ii)):
         flow, valid = induced_flow(buffer.poses[:n], disps, intr, a, b)

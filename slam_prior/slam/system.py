@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, is_dataclass
 
 import cv2
 import numpy as np
@@ -27,6 +27,7 @@ from slam_prior.slam.frontend import Frontend, FrontendOptions
 from slam_prior.slam.graph import FactorGraph
 from slam_prior.slam.keyframes import KeyframeBuffer
 from slam_prior.slam.motion_filter import MotionFilter
+from slam_prior.slam.se3_library import se3_library
 from slam_prior.types import DepthPrediction, Frame, Trajectory
 
 logger = logging.getLogger(__name__)
@@ -49,12 +50,17 @@ class SlamConfig:
     min_matched: float = 0.15  # matched fraction below which tracking is lost (a new segment starts)
     prior_alpha: float = 0.5  # weight of the relative prior residual ((d − d_prior) / d_prior)²
     prior_confidence: bool = True  # scale the prior weight by the prediction's confidence when present
-    backend: bool = True  # global BA at terminate()
+    run_global_ba: bool = True  # global BA at terminate()
     refine_filled: bool = True  # motion-only refinement of non-keyframe poses
-    lie_backend: str = "pypose"  # or "lietorch" (princeton-vl lietorch, optional)
+    lie_library: str = "pypose"  # or "lietorch" (princeton-vl lietorch, optional): see slam/se3_library.py
     frontend: FrontendOptions = field(default_factory=FrontendOptions)
     global_ba: BackendOptions = field(default_factory=BackendOptions)
     ba: BAOptions = field(default_factory=BAOptions)
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "slam settings") -> SlamConfig:
+        """The inverse of `pipeline.config_dict` (the `slam:` section of a run's config.yaml)."""
+        return _from_dict(cls, data, where)
 
     def __post_init__(self) -> None:
         if self.flow_preset not in FLOW_PRESETS:
@@ -117,6 +123,30 @@ class SlamResult:
     stats: dict
 
 
+def _from_dict(cls, data: dict, where: str):
+    """A (nested) settings dataclass from the plain dict `config_dict` wrote: lists become the tuples the
+    defaults are, dtype names dtypes; unknown keys are an error naming them."""
+    if not isinstance(data, dict):
+        raise SlamPriorError(f"{where}: expected a mapping of settings, got {type(data).__name__}")
+    unknown = sorted(set(data) - {f.name for f in fields(cls)})
+    if unknown:
+        raise SlamPriorError(f"{where}: unknown settings {unknown}; was the file written by another version?")
+    template = cls()
+    values = {}
+    for name, value in data.items():
+        default = getattr(template, name)
+        if is_dataclass(default):
+            value = _from_dict(type(default), value, f"{where}.{name}")
+        elif isinstance(default, tuple):
+            value = tuple(value)
+        elif isinstance(default, torch.dtype):  # written as its name, e.g. "torch.float32"
+            value = getattr(torch, str(value).removeprefix("torch."), None)
+            if not isinstance(value, torch.dtype):
+                raise SlamPriorError(f"{where}.{name}: {data[name]!r} is not a torch dtype such as torch.float32")
+        values[name] = value
+    return cls(**values)
+
+
 def _camera_to_world(poses_cw: torch.Tensor) -> np.ndarray:
     """World-to-camera poses (N, 7) -> camera-to-world matrices (N, 4, 4) float64."""
     return lie.matrix(lie.inverse(poses_cw)).numpy().astype(np.float64)
@@ -127,7 +157,7 @@ class SlamSystem:
 
     def __init__(self, config: SlamConfig | None = None, source: CorrespondenceSource | None = None):
         self.config = config or SlamConfig()
-        lie.use_backend(self.config.lie_backend)
+        self.se3 = se3_library(self.config.lie_library)
         c = self.config
         self.source = source or DisFlow(DisFlowOptions(c.ba_stride, c.flow_stride, FLOW_PRESETS[c.flow_preset]))
         self.input_camera: Pinhole | None = None
@@ -145,7 +175,7 @@ class SlamSystem:
         self.input_camera = camera
         self.camera = camera.resize(width, c.height)
         self.ba_camera = camera.resize(width // c.ba_stride, c.height // c.ba_stride)
-        self.intrinsics = torch.tensor(self.ba_camera.as_tuple(), dtype=torch.float64)
+        self.intrinsics = self.ba_camera.as_tensor()
         self.buffer = KeyframeBuffer(self.ba_camera.height, self.ba_camera.width)
         self.graph = FactorGraph(self.buffer, self.source, self.intrinsics)
         self.frontend = Frontend(self.graph, c.frontend, c.ba)
@@ -206,8 +236,9 @@ class SlamSystem:
             return b.poses[k].clone()
         dt = b.timestamp[k] - b.timestamp[k - 1]
         ratio = (timestamp - b.timestamp[k]) / dt if dt > 0 else 1.0
-        rel = lie.log(lie.compose(b.poses[k], lie.inverse(b.poses[k - 1])))
-        return lie.compose(lie.exp(min(max(ratio, 0.0), 3.0) * rel), b.poses[k])
+        se3 = self.se3
+        rel = se3.log(se3.compose(b.poses[k], se3.inverse(b.poses[k - 1])))
+        return se3.compose(se3.exp(min(max(ratio, 0.0), 3.0) * rel), b.poses[k])
 
     def _add_keyframe(self, frame, features, pose, prior, alpha) -> int:
         last = self.buffer.count - 1 if self.buffer.count else None
@@ -274,9 +305,9 @@ class SlamSystem:
         if not self.records:
             raise SlamPriorError("SlamSystem.terminate: no frames were tracked; call track() first")
         start = time.perf_counter()
-        if self.config.backend:
+        if self.config.run_global_ba:
             global_ba(self.graph, self.config.global_ba, self.config.ba)
-        poses_cw = fill(self.records, self.buffer, self.source, self.intrinsics, self.config.refine_filled)
+        poses_cw = fill(self.records, self.buffer, self.source, self.intrinsics, self.config.refine_filled, self.se3)
         self.stats["terminate_seconds"] = time.perf_counter() - start
         self.stats["keyframe_seconds"] = self.frontend.seconds
         self.stats["keyframe_cpu_seconds"] = self.frontend.cpu_seconds
