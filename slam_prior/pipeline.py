@@ -60,6 +60,11 @@ class RunSummary:
     gt_frames: np.ndarray | None = None  # positions in `trajectory` of the ground truth's poses
     keyframe_priors: KeyframePriors | None = None  # the depth prior of the keyframes (for the map)
 
+    def keyframe_positions(self) -> np.ndarray:
+        """Positions in the input sequence (and in `trajectory`) of the keyframes, in keyframe order. The map
+        re-reads their images from the sequence rather than keeping them: memory stays bounded on long runs."""
+        return np.array([self.positions[int(i)] for i in self.result.keyframe_indices], dtype=np.int64)
+
     def estimate_at_ground_truth(self) -> Trajectory:
         """The estimate at the frames with ground truth, relative to the first of them (the ground truth's
         frame): all frames when every frame has ground truth."""
@@ -189,9 +194,9 @@ def keyframe_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float
     result = summary.result
     first_inv = np.linalg.inv(result.trajectory.poses[0])
     poses = first_inv[None] @ result.keyframe_poses
-    positions = [summary.positions[int(i)] for i in result.keyframe_indices]
+    positions = summary.keyframe_positions()
     depths = map_depths(summary, source)
-    tsdf = fuse_keyframes(depths, poses, result.intrinsics, lambda k: frames[positions[k]].rgb,
+    tsdf = fuse_keyframes(depths, poses, result.intrinsics, lambda k: frames[int(positions[k])].rgb,
                           voxel_size=voxel_size)
     if isinstance(depths, CorrectedPriorDepths):
         logger.info("map: fused the corrected prior depth of %d keyframes, the BA depth of %d (prior too noisy)",
@@ -232,7 +237,7 @@ def evaluate_run(summary: RunSummary, alignment: str, written: WrittenMap | None
 def keyframe_views(summary: RunSummary, depth_max: float) -> Views | None:
     """The true poses of the keyframes that have ground truth (in the ground truth's frame), as the views
     that define which part of the true surface the run saw; None when no keyframe has ground truth."""
-    positions = np.array([summary.positions[int(i)] for i in summary.result.keyframe_indices])
+    positions = summary.keyframe_positions()
     at = np.searchsorted(summary.gt_frames, positions)
     has = (at < len(summary.gt_frames)) & (summary.gt_frames[np.minimum(at, len(summary.gt_frames) - 1)] == positions)
     if not has.any():
