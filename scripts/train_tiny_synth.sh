@@ -2,11 +2,11 @@
 # Train the shipped `tiny-synth` depth prior from nothing on this machine, resumably and seeded:
 # render the synthetic training clips (skipped when present), then train `tiny` with CSTM_label.
 # Running it again resumes the training run where it stopped.
-#   scripts/train_tiny_synth.sh [WORK=runs/tiny_synth] [STEPS=6500] [CLIPS=1200]
+#   scripts/train_tiny_synth.sh [WORK=runs/tiny_synth] [STEPS=4500] [CLIPS=1200]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK=${1:-runs/tiny_synth}
-STEPS=${2:-6500}
+STEPS=${2:-4500}
 CLIPS=${3:-1200}
 bash scripts/setup.sh
 PY=.venv/bin/python

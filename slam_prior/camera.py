@@ -2,6 +2,11 @@
 
 Conventions: pixels, OpenCV camera frame (x right, y down, z forward), z-depth. Pixel (u, v) = (0, 0)
 is the *centre* of the top-left pixel, so a resize by s maps a coordinate as u' = (u + 0.5)·s − 0.5.
+
+Intrinsics travel as a `Pinhole` between modules and in numpy code; torch kernels take the tensor
+[fx, fy, cx, cy] (`Pinhole.as_tensor`; B×4 for a batch of cameras in training). Pixel grids and rays:
+`pixel_coordinates` / `Pinhole.ray_axes` here, `geometry.projective.pixel_grid` / `normalized_coordinates`
+for torch.
 """
 
 from __future__ import annotations

@@ -66,11 +66,26 @@ def test_run_config_replays_a_run(tmp_path, capsys):
     assert yaml.safe_load((again / "config.yaml").read_text()) == saved
     np.testing.assert_array_equal(read_kitti(again / "trajectory_kitti.txt").poses,
                                   read_kitti(first / "trajectory_kitti.txt").poses)
-    # an option given with --config overrides the recorded one
+    # options given with --config override the recorded ones, back to their defaults too
     third = tmp_path / "third"
-    assert main(["run", "--config", str(first / "config.yaml"), "--keyframe-flow", "5", "--out", str(third)]) == 0
+    assert main(["run", "--config", str(first / "config.yaml"), "--keyframe-flow", "5", "--global-ba",
+                 "--stride", "1", "--prefetch", "--out", str(third)]) == 0
     changed = yaml.safe_load((third / "config.yaml").read_text())
-    assert changed["slam"]["keyframe_flow"] == 5 and changed["dataset"] == saved["dataset"]
+    assert changed["slam"]["keyframe_flow"] == 5 and changed["slam"]["run_global_ba"] is True
+    assert changed["dataset"]["stride"] == 1 and changed["dataset"]["fx"] == 185 and changed["prefetch"] is True
+    assert changed["map"] is False and len(read_kitti(third / "trajectory_kitti.txt")) == 6
+
+
+def test_run_config_of_an_older_version_replays(tmp_path, capsys):
+    folder = _image_folder(tmp_path / "images", n=4)
+    old = {"prior": "none", "seed": 0, "frames": 4, "interrupted": False, "map": False,
+           "slam": {"keyframe_flow": 3.0, "backend": False, "lie_backend": "pypose"}, "dataset": str(folder)}
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(old))
+    out = tmp_path / "replayed"
+    assert main(["run", "--config", str(tmp_path / "config.yaml"), "--fx", "185", "--out", str(out)]) == 0
+    replayed = yaml.safe_load((out / "config.yaml").read_text())
+    assert replayed["slam"]["run_global_ba"] is False and replayed["slam"]["keyframe_flow"] == 3.0
+    assert replayed["dataset"]["path"] == str(folder.resolve()) and len(read_kitti(out / "trajectory_kitti.txt")) == 4
 
 
 def test_run_config_that_is_not_a_run_config_is_an_input_error(tmp_path, capsys):
@@ -81,5 +96,8 @@ def test_run_config_that_is_not_a_run_config_is_an_input_error(tmp_path, capsys)
     bad.write_text("prior: gt\n")
     assert main(["run", "--config", str(bad)]) == 2
     assert "not a run config" in capsys.readouterr().err
+    bad.write_text("slam: {}\ndataset: [1, 2]\n")
+    assert main(["run", "--config", str(bad)]) == 2
+    assert "'dataset' section is not a mapping" in capsys.readouterr().err
     assert main(["run", "--fx", "100"]) == 2
     assert "give the sequence PATH" in capsys.readouterr().err

@@ -15,13 +15,13 @@ def _lietorch():
         import lietorch
     except ImportError:
         raise SlamPriorError(
-            "the lietorch backend needs princeton-vl lietorch (build it from "
-            "https://github.com/princeton-vl/lietorch); or use the default pypose backend"
+            "lie_library 'lietorch' needs princeton-vl lietorch (build it from "
+            "https://github.com/princeton-vl/lietorch); or use the default lie_library 'pypose'"
         ) from None
     if not hasattr(lietorch, "SE3"):
         raise SlamPriorError(
             "the installed `lietorch` is not princeton-vl lietorch (no SE3 group); uninstall it and build "
-            "https://github.com/princeton-vl/lietorch, or use the default pypose backend"
+            "https://github.com/princeton-vl/lietorch, or use the default lie_library 'pypose'"
         )
     return lietorch
 

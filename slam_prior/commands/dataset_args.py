@@ -8,17 +8,18 @@ from pathlib import Path
 from slam_prior.datasets import KINDS, FrameSequence, open_dataset
 
 DATASET_SETTINGS = ("path", "dataset", "sequence", "start", "end", "stride", "fx", "fy", "cx", "cy", "dist", "camera")
+DATASET_DEFAULTS = {"dataset": "auto", "start": 0, "stride": 1}  # options left unset (None) take these
 
 
 def add_dataset_arguments(parser: argparse.ArgumentParser, path_optional: bool = False) -> None:
     parser.add_argument("path", nargs="?" if path_optional else None,
                         help="sequence folder (KITTI, TUM RGB-D, image folder) or video file")
     group = parser.add_argument_group("dataset")
-    group.add_argument("--dataset", default="auto", choices=["auto", *KINDS], help="loader (default: detect)")
+    group.add_argument("--dataset", choices=["auto", *KINDS], help="loader (default: auto, detect)")
     group.add_argument("--sequence", help="KITTI sequence id when PATH is a KITTI root (e.g. 00)")
-    group.add_argument("--start", type=int, default=0, help="first frame to use")
+    group.add_argument("--start", type=int, help="first frame to use (default 0)")
     group.add_argument("--end", type=int, default=None, help="stop before this frame")
-    group.add_argument("--stride", type=int, default=1, help="use every N-th frame")
+    group.add_argument("--stride", type=int, help="use every N-th frame (default 1)")
     group.add_argument("--fx", type=float, help="focal length in pixels (image folders, videos, TUM)")
     group.add_argument("--fy", type=float, help="vertical focal length (default: fx)")
     group.add_argument("--cx", type=float, help="principal point x (default: image centre)")
@@ -43,13 +44,14 @@ def distortion(text: str) -> tuple[float, ...]:
 def dataset_settings(args: argparse.Namespace) -> dict:
     """The dataset options as plain values (the `dataset:` section of a run's config.yaml), path absolute."""
     out = {name: getattr(args, name) for name in DATASET_SETTINGS}
+    out.update({name: default for name, default in DATASET_DEFAULTS.items() if out[name] is None})
     out["path"] = str(Path(args.path).resolve())
     out["dist"] = None if args.dist is None else list(args.dist)
     return out
 
 
 def open_dataset_from_args(args: argparse.Namespace) -> FrameSequence:
-    options = {"sequence": args.sequence, "fx": args.fx, "fy": args.fy, "cx": args.cx, "cy": args.cy,
-               "dist": args.dist, "camera": args.camera}
-    return open_dataset(args.path, kind=args.dataset, stride=args.stride, start=args.start, end=args.end,
-                        **options)
+    settings = dataset_settings(args)
+    options = {name: settings[name] for name in ("sequence", "fx", "fy", "cx", "cy", "camera")}
+    return open_dataset(args.path, kind=settings["dataset"], stride=settings["stride"], start=settings["start"],
+                        end=settings["end"], dist=args.dist, **options)

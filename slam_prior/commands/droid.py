@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from slam_prior.commands.dataset_args import add_dataset_arguments, open_dataset_from_args
+from slam_prior.commands.dataset_args import add_dataset_arguments, dataset_settings, open_dataset_from_args
 
 HELP = "track with DROID-SLAM (needs DROID-SLAM and a CUDA GPU) in RGB-D mode on the metric depth prior"
 
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
 
     trajectory = droid_bridge.run_droid_rgbd(dataset, predict, args.weights)
     out = write_run(args.out, trajectory, {"tracker": "DROID-SLAM RGB-D", "prior": args.prior, "seed": args.seed,
-                                           "frames": len(trajectory), "dataset": str(args.path)})
+                                           "frames": len(trajectory), "dataset": dataset_settings(args)})
     ground_truth, gt_frames = ground_truth_at(trajectory, gt_poses)
     if ground_truth is not None:
         estimate = trajectory.at(gt_frames).relative_to_first()

@@ -16,11 +16,14 @@ from slam_prior.errors import SlamPriorError
 HELP = "run the metric-prior SLAM pipeline on an image sequence or video"
 
 
-# config.yaml key -> (argument, whether the argument is the key's negation)
-RUN_SETTINGS = {"prior": ("prior", False), "seed": ("seed", False), "map": ("no_map", True),
-                "voxel_size": ("voxel", False), "map_depth": ("map_depth", False),
-                "mesh_triangles": ("mesh_triangles", False), "prefetch": ("no_prefetch", True),
-                "device": ("device", False)}
+# option -> (key of a run's config.yaml, default): the command line wins, then a replayed run, then the default
+RUN_OPTIONS = {"prior": ("prior", "none"), "seed": ("seed", 0), "map": ("map", True), "voxel": ("voxel_size", None),
+               "map_depth": ("map_depth", "prior"), "mesh_triangles": ("mesh_triangles", None),
+               "prefetch": ("prefetch", True), "device": ("device", "cpu")}
+# option -> SlamConfig field (None: keep the replayed or default config's value)
+SLAM_OPTIONS = {"keyframe_flow": "keyframe_flow", "flow_preset": "flow_preset", "prior_alpha": "prior_alpha",
+                "global_ba": "run_global_ba", "prior_confidence": "prior_confidence"}
+ON_OFF = argparse.BooleanOptionalAction
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,23 +34,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="output folder for the run (trajectory_kitti.txt, trajectory_tum.txt, "
                                       "config.yaml); without it the sequence is only described")
     slam = parser.add_argument_group("slam")
-    slam.add_argument("--prior", default="none",
+    slam.add_argument("--prior",
                       help="depth prior: none (monocular), gt, noisy-gt (ground truth spoiled like a learned "
                            "prior), tiny-synth (the shipped network), metric3d-vit-small|large|giant2 (official "
                            "weights, downloaded once) or a checkpoint file (default: none)")
-    slam.add_argument("--seed", type=int, default=0, help="seed of the noisy-gt prior")
+    slam.add_argument("--seed", type=int, help="seed of the noisy-gt prior (default 0)")
     slam.add_argument("--keyframe-flow", type=float, help="mean flow (px at 1/8 resolution) for a new keyframe")
     slam.add_argument("--flow-preset", choices=["ultrafast", "fast", "medium"], help="OpenCV DIS preset")
     slam.add_argument("--prior-alpha", type=float, help="weight of the depth-prior residual in the BA")
-    slam.add_argument("--no-prior-confidence", action="store_true",
-                      help="weight the depth prior alike everywhere instead of by the network's confidence")
-    slam.add_argument("--no-global-ba", action="store_true", help="skip the final global bundle adjustment")
-    slam.add_argument("--no-prefetch", action="store_true",
-                      help="predict each frame's depth when it is tracked, not one frame ahead in a thread")
-    slam.add_argument("--device", default="cpu", help="device of the depth network: cpu, cuda, cuda:1, mps")
+    slam.add_argument("--prior-confidence", action=ON_OFF,
+                      help="weight the depth prior by the network's confidence (default) or alike everywhere")
+    slam.add_argument("--global-ba", action=ON_OFF, help="run the final global bundle adjustment (default on)")
+    slam.add_argument("--prefetch", action=ON_OFF,
+                      help="predict the next frame's depth in a thread while the current one is tracked (default "
+                           "on), or each frame's when it is tracked")
+    slam.add_argument("--device", help="device of the depth network: cpu (default), cuda, cuda:1, mps")
     output = parser.add_argument_group("map and view")
-    output.add_argument("--no-map", action="store_true", help="skip the TSDF map of the keyframes")
-    output.add_argument("--map-depth", choices=["prior", "ba"], default="prior",
+    output.add_argument("--map", action=ON_OFF, help="make the TSDF map of the keyframes (default on)")
+    output.add_argument("--map-depth", choices=["prior", "ba"],
                         help="what the map fuses: prior (the depth prior at the working resolution, corrected to "
                              "the BA depth; the default when there is a prior) or ba (the BA depth, 1/8 resolution)")
     output.add_argument("--mesh-triangles", type=int, metavar="N",
@@ -58,55 +62,48 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "rerun+grpc://HOST:PORT/proxy (connect to a viewer)")
 
 
-def _defaults() -> dict:
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    return vars(parser.parse_args([]))
-
-
-def replay_settings(args: argparse.Namespace) -> dict:
-    """Fill every option left at its default from the run config `args.config`; return its `slam:` section."""
+def read_run_config(path: Path) -> dict:
+    """A run folder's config.yaml, checked: its `dataset` section as a mapping (older runs wrote the path)."""
     import yaml
 
     try:
-        saved = yaml.safe_load(args.config.read_text())
+        saved = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
-        raise SlamPriorError(f"--config {args.config}: cannot read the run config ({exc})") from None
-    if not isinstance(saved, dict) or "slam" not in saved:
-        raise SlamPriorError(f"--config {args.config}: not a run config (no 'slam' section); give the "
-                             "config.yaml of a run folder")
-    dataset = saved.get("dataset", {})
-    dataset = {"path": dataset} if isinstance(dataset, str) else dataset  # runs before the dataset section
-    defaults = _defaults()
-    recorded = {name: dataset[name] for name in DATASET_SETTINGS if name in dataset}
-    if recorded.get("dist") is not None:
-        recorded["dist"] = tuple(recorded["dist"])
-    for key, (name, negated) in RUN_SETTINGS.items():
-        if key in saved:
-            recorded[name] = not saved[key] if negated else saved[key]
-    for name, value in recorded.items():
-        if getattr(args, name) == defaults[name]:
-            setattr(args, name, value)
-    return saved["slam"]
+        raise SlamPriorError(f"--config {path}: cannot read the run config ({exc})") from None
+    if not isinstance(saved, dict) or not isinstance(saved.get("slam"), dict):
+        raise SlamPriorError(f"--config {path}: not a run config (no 'slam' section); give the config.yaml of a "
+                             "run folder")
+    dataset = saved.get("dataset") or {}
+    saved["dataset"] = {"path": dataset} if isinstance(dataset, str) else dataset
+    if not isinstance(saved["dataset"], dict):
+        raise SlamPriorError(f"--config {path}: its 'dataset' section is not a mapping of dataset options")
+    return saved
 
 
-def slam_config(args: argparse.Namespace, saved: dict | None):
-    """The run's SlamConfig: the replayed one (or the defaults) with the options given on the command line."""
+def resolve_options(args: argparse.Namespace):
+    """Fill every option not given on the command line from the replayed run (`--config`), else its default;
+    return the run's SlamConfig."""
     from slam_prior.slam import SlamConfig
 
-    config = SlamConfig() if saved is None else SlamConfig.from_dict(saved, f"--config {args.config}: slam")
-    for name in ("keyframe_flow", "flow_preset", "prior_alpha"):
+    saved = read_run_config(args.config) if args.config is not None else {"dataset": {}}
+    for name in DATASET_SETTINGS:
+        if getattr(args, name) is None and saved["dataset"].get(name) is not None:
+            value = saved["dataset"][name]
+            setattr(args, name, tuple(value) if name == "dist" else value)
+    for name, (key, default) in RUN_OPTIONS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, saved.get(key, default))
+    if Path(args.prior).is_file():  # a checkpoint: recorded so that a replay finds it from anywhere
+        args.prior = str(Path(args.prior).resolve())
+    config = SlamConfig.from_dict(saved["slam"], f"--config {args.config}: slam") if "slam" in saved else SlamConfig()
+    for name, field in SLAM_OPTIONS.items():
         if getattr(args, name) is not None:
-            setattr(config, name, getattr(args, name))
-    if args.no_global_ba:
-        config.run_global_ba = False
-    if args.no_prior_confidence:
-        config.prior_confidence = False
+            setattr(config, field, getattr(args, name))
     return config
 
 
 def run(args: argparse.Namespace) -> int:
-    config = slam_config(args, replay_settings(args) if args.config is not None else None)
+    config = resolve_options(args)
     if args.path is None:
         raise SlamPriorError("give the sequence PATH, or --config RUN/config.yaml to replay a run")
     if args.mesh_triangles is not None and args.mesh_triangles < 1:
@@ -120,9 +117,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from slam_prior.pipeline import PipelineOptions, run_pipeline
 
-    options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=not args.no_map,
+    options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=args.map,
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device,
-                              prefetch=not args.no_prefetch, map_depth=args.map_depth,
+                              prefetch=args.prefetch, map_depth=args.map_depth,
                               mesh_triangles=args.mesh_triangles)
     result = run_pipeline(dataset, options, args.out,
                           extra_settings={"dataset": dataset_settings(args), "prefetch": options.prefetch,

@@ -109,7 +109,8 @@ def segment_errors(gt: Trajectory | np.ndarray, est: Trajectory | np.ndarray) ->
     """Errors of all devkit segments of one sequence. Both trajectories: one pose per frame, T_wc."""
     gt_poses = _poses(gt, "ground-truth")
     est_poses = _poses(est, "estimated")
-    check_pose_pairs(len(gt_poses), len(est_poses), "KITTI metric")
+    check_pose_pairs(len(gt_poses), len(est_poses), "KITTI metric",
+                     "the metric needs one estimated pose per ground-truth frame (write a pose for every frame)")
     dist = trajectory_distances(gt_poses[:, :3, 3])
     firsts, lasts, lengths = [], [], []
     for first in range(0, len(gt_poses), STEP_FRAMES):

@@ -22,6 +22,8 @@ from slam_prior.evaluation.pose_pairs import check_pose_pairs
 from slam_prior.io.trajectory import from_evo, to_evo
 from slam_prior.types import Trajectory
 
+PAIRING_FIX = "give one estimated pose per ground-truth pose (or associate them by timestamp first)"
+
 ALIGN_MODES = ("none", "se3", "sim3", "scale")
 MAX_TIME_DIFF = 0.01  # seconds, for associating TUM-style timestamps
 
@@ -71,7 +73,7 @@ def align(gt: Trajectory, est: Trajectory, mode: str) -> tuple[Trajectory, Align
 
     if mode not in ALIGN_MODES:
         raise SlamPriorError(f"unknown alignment {mode!r}; choose one of {', '.join(ALIGN_MODES)}")
-    check_pose_pairs(len(gt), len(est), "trajectory evaluation")
+    check_pose_pairs(len(gt), len(est), "trajectory evaluation", PAIRING_FIX)
     if mode == "none":
         return est, Alignment(mode, np.eye(3), np.zeros(3), 1.0)
     est_evo = to_evo(est)
@@ -96,7 +98,7 @@ def pose_errors(gt: Trajectory, est: Trajectory) -> PoseErrors:
     """Translation APE RMSE and RPE (consecutive frames) RMSE of an already aligned estimate."""
     from evo.core import metrics
 
-    check_pose_pairs(len(gt), len(est), "trajectory evaluation")
+    check_pose_pairs(len(gt), len(est), "trajectory evaluation", PAIRING_FIX)
     pair = (to_evo(gt), to_evo(est))
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data(pair)

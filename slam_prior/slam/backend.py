@@ -18,7 +18,7 @@ logger = logging.getLogger(__name__)
 class BackendOptions:
     proximity_window: int = 24  # keyframes back from each keyframe considered for proximity edges
     skip: int = 2  # closer keyframes are already joined by temporal edges
-    max_flow: float = 32.0  # BA px
+    max_flow: float = 32.0  # px at half the BA resolution (`graph.frame_distance`)
     max_pairs: int = 2  # per keyframe
     suppression: int = 1
     iterations: tuple[int, int] = (3, 3)  # before and after refreshing every correspondence

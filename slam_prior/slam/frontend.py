@@ -15,7 +15,8 @@ class FrontendOptions:
     window: int = 6  # keyframes whose poses the local BA optimises
     temporal_radius: int = 2  # edges to this many preceding keyframes, both directions
     proximity_window: int = 16  # older keyframes considered for proximity edges
-    proximity_max_flow: float = 24.0  # BA px: keyframes closer than this get proximity edges
+    proximity_max_flow: float = 24.0  # keyframes closer than this get proximity edges (px at half the BA
+    # resolution, as `graph.frame_distance` measures)
     proximity_max_pairs: int = 1  # per new keyframe
     suppression: int = 1  # keyframes: near-duplicate edges are suppressed within this radius
     iterations: tuple[int, int] = (1, 1)  # BA iterations before and after refreshing correspondences; a

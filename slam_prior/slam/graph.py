@@ -45,7 +45,8 @@ class Edges:
 
 
 def frame_distance(buffer: KeyframeBuffer, intrinsics: torch.Tensor, ii, jj, step: int = 2) -> torch.Tensor:
-    """Mean induced flow magnitude (BA pixels) of i -> j and j -> i; inf where mostly out of view."""
+    """Mean induced flow magnitude of i -> j and j -> i, in pixels of the BA grid subsampled by `step` (BA px
+    / step); inf where mostly out of view."""
     ii, jj = torch.as_tensor(ii), torch.as_tensor(jj)
     n = buffer.count
     disps = buffer.disps[:n, ::step, ::step]

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from slam_prior.geometry.projective import induced_flow, pixel_grid, reproject
+from slam_prior.camera import pixel_coordinates
+from slam_prior.geometry.projective import induced_flow, reproject
 from slam_prior.slam.correspondence import CorrespondenceSource
 from slam_prior.slam.keyframes import KeyframeBuffer
 from slam_prior.slam.pose_only import refine_pose
@@ -62,7 +63,7 @@ class MotionFilter:
         mag = flow[0].norm(dim=-1)[valid[0]]
         induced = float(mag.mean()) if len(mag) else 0.0
         good = matched_pixels(weight)
-        grid = pixel_grid(buffer.height, buffer.width).numpy()
+        grid = pixel_coordinates(buffer.height, buffer.width)
         raw = float(np.linalg.norm(target - grid, axis=-1)[good].mean()) if good.any() else 0.0
         # the induced flow counts the pixels that failed to match; the matched flow does not depend on the
         # keyframe's depth, which is only a guess before the first BA of a monocular run

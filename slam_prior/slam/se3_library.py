@@ -1,9 +1,10 @@
 """The Lie group library a SlamSystem runs its SE3 exp / log / compose / inverse through.
 
 pypose by default (slam_prior.geometry.lie); princeton-vl lietorch, optional, through
-third_party_adapters/lietorch_backend.py. Chosen per system: nothing process-wide changes. The
-closed-form operations of the BA inner loop (`lie.matrix`, `lie.retract`, `lie.adjoint`) are exact
-formulas written in torch and need no library.
+third_party_adapters/lietorch_backend.py. Chosen per system: nothing process-wide changes. The library
+serves the system's motion prediction and the trajectory filler's interpolation; the closed-form
+operations of the BA inner loop (`lie.matrix`, `lie.retract`, `lie.adjoint`) and the conversion of the
+result to matrices are exact formulas written in torch and need no library.
 """
 
 from __future__ import annotations

@@ -59,8 +59,10 @@ class SlamConfig:
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "slam settings") -> SlamConfig:
-        """The inverse of `pipeline.config_dict` (the `slam:` section of a run's config.yaml)."""
-        return _from_dict(cls, data, where)
+        """The inverse of `pipeline.config_dict` (the `slam:` section of a run's config.yaml); the names of
+        older versions are read too."""
+        renamed = {"backend": "run_global_ba", "lie_backend": "lie_library"}
+        return _from_dict(cls, {renamed.get(k, k): v for k, v in data.items()}, where)
 
     def __post_init__(self) -> None:
         if self.flow_preset not in FLOW_PRESETS:
