@@ -2,16 +2,16 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from slam_prior.cli import COMMANDS, main
 from slam_prior.io.images import write_rgb
 
 
 def test_help_lists_the_commands(capsys):
-    try:
+    with pytest.raises(SystemExit) as exit_:
         main(["--help"])
-    except SystemExit as exit_:
-        assert exit_.code == 0
+    assert exit_.value.code == 0
     out = capsys.readouterr().out
     assert set(COMMANDS) == {"run", "depth", "eval", "synth", "train", "export_onnx", "droid"}
     for name in COMMANDS:

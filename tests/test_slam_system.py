@@ -48,13 +48,14 @@ def test_exact_correspondences_recover_the_trajectory(street):
 
 
 def test_gt_prior_with_dis_flow_tracks_the_street(street):
-    """16 frames, 12 m: positions within 0.25 m and the scale within 2 % (measured: 0.11 m, 0.8 %)."""
+    """16 frames, 12 m: positions within 5 cm, the scale within 0.5 %, headings within 0.15° (measured:
+    0.009 m, 0.001 %, 0.05°)."""
     seq = frames(street, drive(16))
     result = _run(seq)
     est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
-    assert np.linalg.norm(est[:, :3, 3] - gt[:, :3, 3], axis=1).max() < 0.25
-    assert abs(np.linalg.norm(est[-1, :3, 3]) / np.linalg.norm(gt[-1, :3, 3]) - 1) < 0.02
-    assert _rotation_deg(est, gt).max() < 0.5
+    assert np.linalg.norm(est[:, :3, 3] - gt[:, :3, 3], axis=1).max() < 0.05
+    assert abs(np.linalg.norm(est[-1, :3, 3]) / np.linalg.norm(gt[-1, :3, 3]) - 1) < 0.005
+    assert _rotation_deg(est, gt).max() < 0.15
     # the BA depth of the first keyframe agrees with the truth where the truth is valid
     depth = result.keyframe_depths[0]
     good = (seq[0].gt_depth > 0) & (seq[0].gt_depth < 40) & (depth > 0)
@@ -129,7 +130,7 @@ def test_invalid_prior_values_are_ignored(street):
 
 def test_monocular_mode_runs_scale_free(street):
     """Without a prior the scale is arbitrary; the direction and the relative step lengths are not
-    (measured: direction cosine 0.85, steps within 10 % of the first)."""
+    (measured: direction cosine 0.86, steps within 9.5 % of the first)."""
     seq = frames(street, drive(12))
     result = _run(seq, prior=None)
     est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
@@ -139,7 +140,7 @@ def test_monocular_mode_runs_scale_free(street):
     kf = result.keyframe_indices
     steps = np.linalg.norm(np.diff(est[kf, :3, 3], axis=0), axis=1) / np.linalg.norm(
         np.diff(gt[kf, :3, 3], axis=0), axis=1)
-    assert len(steps) >= 3 and np.abs(steps[:3] / steps[0] - 1).max() < 0.2
+    assert len(steps) >= 3 and np.abs(steps[:3] / steps[0] - 1).max() < 0.14
 
 
 def test_bad_input_is_rejected(street):

@@ -65,8 +65,9 @@ def test_rendered_normals_match_normals_of_rendered_depth(name, request):
         angles.append(np.degrees(np.arccos(cos)))
     angles = np.concatenate(angles)
     assert len(angles) > 2000
-    assert np.median(angles) < 3.0
-    assert np.quantile(angles, 0.9) < 3.0
+    # measured: median 0.004° (driving) / 0.007° (indoor), 90 % quantile 0.021° / 0.022°
+    assert np.median(angles) < 0.02
+    assert np.quantile(angles, 0.9) < 0.05
 
 
 @pytest.mark.parametrize("name", ["driving", "indoor"])
