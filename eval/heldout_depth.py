@@ -6,7 +6,8 @@ real KITTI / NYU frames of ../shared/data/real. Metric depth as predicted (no al
 
 The synthetic test sequences are rendered on the fly (seeds 9001–9006, which the training shards'
 seed-1 plan does not draw; focal lengths chosen between and beyond the KITTI / NYU-like defaults).
-Every `--prior` is a shipped name or a checkpoint path; one table row per prior and test set.
+Every `--prior` is a shipped name or a checkpoint path, optionally `LABEL=` before it; one table row per
+prior and test set.
 """
 
 from __future__ import annotations
@@ -45,9 +46,15 @@ def synthetic_frames(scene: str, seed: int, width: int, height: int, fx: float, 
     return [sequence[i] for i in range(0, count * stride, stride)]
 
 
+def labelled(prior: str) -> tuple[str, str]:
+    """'LABEL=SPEC' -> (LABEL, SPEC); a bare SPEC is its own label."""
+    label, _, spec = prior.rpartition("=")
+    return (label or spec, spec)
+
+
 def evaluate(priors: list[str], count: int, real_root: Path) -> list[dict]:
     rows = []
-    loaded = {spec: DepthPrior.load(spec) for spec in priors}
+    loaded = {label: DepthPrior.load(spec) for label, spec in map(labelled, priors)}
     tests = [(name, lambda spec=spec: synthetic_frames(*spec, count), None, None) for name, *spec in SYNTHETIC_TESTS]
     if real_root.is_dir():
         tests += [(f"real-{name}", lambda n=name: real_frames(real_root, n), REAL_SETS[name][1], DEFAULT_CAPS[name])
@@ -88,7 +95,8 @@ def synthetic_means(rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--prior", action="append", required=True, help="shipped name or checkpoint (repeatable)")
+    parser.add_argument("--prior", action="append", required=True,
+                        help="[LABEL=]shipped name or checkpoint (repeatable); LABEL names its table rows")
     parser.add_argument("--frames", type=int, default=12, help="frames per synthetic test sequence (default 12)")
     parser.add_argument("--real-root", type=Path, default=REAL_ROOT)
     parser.add_argument("--out", type=Path, default=Path("eval/results/tiny_synth_heldout.md"))
