@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     right.plot([h["step"] for h in val], [h["abs_rel"] for h in val], "o-", label="val AbsRel")
     right.plot([h["step"] for h in val], [h["delta1"] for h in val], "s-", label="val δ1")
     right.set_xlabel("step")
-    right.set_ylim(0, 1.05)
+    right.set_ylim(0, 1.05 * max([1.0] + [h["abs_rel"] for h in val]))  # AbsRel above 1 stays in view
     right.legend()
     right.grid(alpha=0.3)
     fig.suptitle(f"training run {args.history.parent}")
