@@ -133,11 +133,11 @@ class DisFlow(CorrespondenceSource):
         """Flow a -> b at the flow resolution from an initial flow `init` (H, W, 2). Image b is first warped
         by `init`, so DIS only finds the residual: its translation-only patches are biased where the flow
         stretches them (the close road under forward motion), and the warp removes most of that stretch."""
-        H, W = init.shape[:2]
-        to = pixel_coordinates(H, W, np.float32) + init
+        grid = pixel_coordinates(*init.shape[:2], np.float32)
+        to = grid + init
         warped = cv2.remap(feat_b.gray, to[..., 0], to[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         residual = self._dis.calc(feat_a.gray, warped, None)
-        at = pixel_coordinates(H, W, np.float32) + residual
+        at = grid + residual
         return residual + cv2.remap(init, at[..., 0], at[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     def match(self, feat_i: DisFeatures, feat_j: DisFeatures, seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
