@@ -95,7 +95,8 @@ def resolve_options(args: argparse.Namespace):
             setattr(args, name, saved.get(key, default))
     if Path(args.prior).is_file():  # a checkpoint: recorded so that a replay finds it from anywhere
         args.prior = str(Path(args.prior).resolve())
-    config = SlamConfig.from_dict(saved["slam"], f"--config {args.config}: slam") if "slam" in saved else SlamConfig()
+    where = f"--config {args.config}: slam"
+    config = SlamConfig() if args.config is None else SlamConfig.from_dict(saved["slam"], where)
     for name, field in SLAM_OPTIONS.items():
         if getattr(args, name) is not None:
             setattr(config, field, getattr(args, name))
