@@ -187,6 +187,16 @@ def map_depths(summary: RunSummary, source: str = "prior") -> Sequence[np.ndarra
     return depths
 
 
+def min_observations(depths: Sequence[np.ndarray]) -> int:
+    """Keyframes that must see a voxel for the map to keep it: one when every map is the corrected prior
+    (dense, with the prior's own depth edges), else two. A BA depth map is 1/8-resolution inverse depth
+    interpolated across depth edges, and where a single keyframe saw a surface it holds little more than
+    that keyframe's prior: a second view rejects both. (Synthetic room, `eval/bench_map.py`: with the gt
+    prior one view lifts the F-score from 0.93 to 0.98; with the BA depth of a noisy prior it lowers it
+    from 0.65 to 0.61.)"""
+    return 1 if isinstance(depths, CorrectedPriorDepths) and not depths.from_ba else 2
+
+
 def keyframe_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None = None,
                  source: str = "prior") -> TSDFMap:
     """TSDF of the run's keyframes in the first camera's frame (the frame of the trajectory files), fused
@@ -197,7 +207,7 @@ def keyframe_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float
     positions = summary.keyframe_positions()
     depths = map_depths(summary, source)
     tsdf = fuse_keyframes(depths, poses, result.intrinsics, lambda k: frames[int(positions[k])].rgb,
-                          voxel_size=voxel_size)
+                          voxel_size=voxel_size, min_observations=min_observations(depths))
     if isinstance(depths, CorrectedPriorDepths):
         logger.info("map: fused the corrected prior depth of %d keyframes, the BA depth of %d (prior too noisy)",
                     len(depths) - len(depths.from_ba), len(depths.from_ba))

@@ -94,3 +94,22 @@ def test_a_prior_whose_detail_disagrees_with_the_ba_gives_way_to_the_ba_depth():
     maps = CorrectedPriorDepths(store, [3], BaDepths())
     assert (maps[0] == 9.0).all() and maps.from_ba == {0}
     store.close()
+
+
+def test_one_view_suffices_only_when_every_map_is_the_corrected_prior():
+    from slam_prior.pipeline import min_observations
+
+    truth = slanted_wall()
+    noise = np.random.default_rng(0).normal(0.0, 0.05, (H // STRIDE, W // STRIDE))
+    noisy = truth * np.exp(np.kron(noise, np.ones((STRIDE, STRIDE))))
+    ba = type("BaDepths", (), {"disps": np.stack([ba_disparity(truth)] * 2), "supported": None})()
+    store = KeyframePriors((W, H))
+    store.put(1, DepthPrediction(depth=truth * 1.05))
+    store.put(2, DepthPrediction(depth=noisy.astype(np.float32)))
+    store.put(3, DepthPrediction(depth=truth * 0.97))
+    clean = CorrectedPriorDepths(store, [1, 3], ba)
+    mixed = CorrectedPriorDepths(store, [1, 2], ba)
+    assert clean.from_ba == set() and mixed.from_ba == {1}  # decided before any map is made
+    assert min_observations(clean) == 1 and min_observations(mixed) == 2
+    assert min_observations(np.stack([truth, truth])) == 2  # the BA depth itself
+    store.close()

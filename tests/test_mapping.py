@@ -217,3 +217,18 @@ def test_recall_over_the_seen_surface_only():
     seen = reconstruction_metrics(estimate, room, threshold=0.05, n_samples=30_000, views=views)
     assert whole.recall < 0.15  # one view of one wall: a small part of the room
     assert seen.recall > 0.95 and seen.precision == 1.0
+
+
+def test_a_voxel_needs_min_observations_depth_maps():
+    wall = np.full((120, 160), 2.0, np.float32)
+    counts = {}
+    for needed in (1, 2):
+        tsdf = TSDFMap(voxel_size=0.05, depth_max=5.0, min_observations=needed)
+        tsdf.integrate(wall, None, K, np.eye(4))
+        once = len(tsdf.extract_mesh().vertices)
+        tsdf.integrate(wall, None, K, np.eye(4))
+        counts[needed] = (once, len(tsdf.extract_mesh().vertices))
+    assert counts[1][0] > 0 and counts[1][0] == counts[1][1]  # one map suffices, a second adds no surface
+    assert counts[2] == (0, counts[1][0])  # nothing until a second map saw it
+    with pytest.raises(SlamPriorError, match="min_observations"):
+        TSDFMap(min_observations=0)

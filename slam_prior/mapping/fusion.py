@@ -31,12 +31,13 @@ def default_map_scale(depths: Sequence[np.ndarray]) -> tuple[float, float]:
 
 def fuse_keyframes(depths: Sequence[np.ndarray], poses: np.ndarray, intrinsics: Pinhole,
                    rgb_of: Callable[[int], np.ndarray | None], voxel_size: float | None = None,
-                   depth_max: float | None = None) -> TSDFMap:
+                   depth_max: float | None = None, min_observations: int = 2) -> TSDFMap:
     """TSDF of K keyframes: depths K maps H×W (z-depth at `intrinsics`; an array, or a sequence whose maps
     are made one at a time), poses K×4×4 T_wc, `rgb_of(k)` the k-th keyframe's image at any size (resized
-    here) or None."""
+    here) or None; min_observations: keyframes that must have seen a voxel (see `TSDFMap`)."""
     auto_voxel, auto_max = default_map_scale(depths)
-    tsdf = TSDFMap(voxel_size=voxel_size or auto_voxel, depth_max=depth_max or auto_max)
+    tsdf = TSDFMap(voxel_size=voxel_size or auto_voxel, depth_max=depth_max or auto_max,
+                   min_observations=min_observations)
     for k in range(len(depths)):
         depth, rgb = depths[k], rgb_of(k)
         if rgb is not None and rgb.shape[:2] != depth.shape:

@@ -67,14 +67,24 @@ def correction_field(prior_inv_ba: np.ndarray, ba_disp: np.ndarray, usable: np.n
     return CorrectionField(field, inlier | ~both, detail)  # cells without both are not known to disagree
 
 
-def corrected_prior_depth(prior_depth: np.ndarray, confidence: np.ndarray | None, ba_disp: np.ndarray,
-                          supported: np.ndarray | None, settings: PriorCorrection = PriorCorrection()
-                          ) -> np.ndarray | None:
-    """The prior's z-depth (H×W metres, 0 = invalid, at the working resolution) corrected to agree with
-    the BA inverse depth `ba_disp` (h×w, H and W multiples of h and w); 0 where left out. None when the
-    prior's detail disagrees with the BA depth by more than `settings.max_detail` (a noisy prior: the
-    multi-view BA depth is then the better map)."""
-    height, width = prior_depth.shape
+@dataclass(frozen=True)
+class FittedCorrection:
+    """What `fit_correction` found for one keyframe: the prior pixels worth keeping (H×W at the working
+    resolution) and the correction field, or None where no cell had both depths."""
+
+    valid: np.ndarray
+    fitted: CorrectionField | None
+
+    def too_noisy(self, settings: PriorCorrection) -> bool:
+        """The prior's detail disagrees with the BA depth by more than `settings.max_detail` (a noisy prior:
+        the multi-view BA depth is then the better map)."""
+        return self.fitted is not None and self.fitted.detail > settings.max_detail
+
+
+def fit_correction(prior_depth: np.ndarray, confidence: np.ndarray | None, ba_disp: np.ndarray,
+                   supported: np.ndarray | None, settings: PriorCorrection = PriorCorrection()) -> FittedCorrection:
+    """The correction of the prior's z-depth (H×W metres, 0 = invalid, at the working resolution) to the
+    BA inverse depth `ba_disp` (h×w, H and W multiples of h and w), fitted at the BA resolution."""
     valid = np.isfinite(prior_depth) & (prior_depth > 0)
     if confidence is not None:
         good = valid & np.isfinite(confidence) & (confidence > 0)
@@ -82,17 +92,31 @@ def corrected_prior_depth(prior_depth: np.ndarray, confidence: np.ndarray | None
             valid = good & (confidence >= settings.min_confidence * float(np.median(confidence[good])))
     prior_inv_ba, mass = mean_inverse_depth(prior_depth, valid, (ba_disp.shape[1], ba_disp.shape[0]))
     usable = mass >= 0.5 if supported is None else (mass >= 0.5) & supported
-    fitted = correction_field(prior_inv_ba, ba_disp, usable, settings)
+    return FittedCorrection(valid, correction_field(prior_inv_ba, ba_disp, usable, settings))
+
+
+def apply_correction(prior_depth: np.ndarray, correction: FittedCorrection) -> np.ndarray:
+    """The prior's z-depth corrected by the fitted field; 0 where left out (invalid, low confidence, a BA
+    cell that disagrees) and everywhere when nothing was fitted."""
+    height, width = prior_depth.shape
+    out = np.zeros((height, width), np.float32)
+    fitted = correction.fitted
     if fitted is None:
-        return np.zeros((height, width), np.float32)
-    if fitted.detail > settings.max_detail:
-        return None
+        return out
     field_up = cv2.resize(fitted.field, (width, height), interpolation=cv2.INTER_LINEAR)
     inlier_up = cv2.resize(fitted.inlier.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST) > 0
-    keep = valid & inlier_up
-    out = np.zeros((height, width), np.float32)
+    keep = correction.valid & inlier_up
     out[keep] = prior_depth[keep] * np.exp(-field_up[keep])
     return out
+
+
+def corrected_prior_depth(prior_depth: np.ndarray, confidence: np.ndarray | None, ba_disp: np.ndarray,
+                          supported: np.ndarray | None, settings: PriorCorrection = PriorCorrection()
+                          ) -> np.ndarray | None:
+    """The prior's z-depth corrected to agree with the BA inverse depth (`fit_correction`,
+    `apply_correction`); None when the prior is too noisy for it (`FittedCorrection.too_noisy`)."""
+    correction = fit_correction(prior_depth, confidence, ba_disp, supported, settings)
+    return None if correction.too_noisy(settings) else apply_correction(prior_depth, correction)
 
 
 class KeyframePriors:
@@ -136,24 +160,29 @@ class CorrectedPriorDepths(Sequence):
     """Keyframe depth maps for the map (working resolution, metres, 0 = invalid), made on access: the
     stored prior of each keyframe corrected to its BA inverse depth (see `corrected_prior_depth`), or
     `ba_depths[k]` where the prior is too noisy for that. ba_depths: the BA keyframe depths
-    (slam.KeyframeDepths: `.disps` (K, h, w) inverse depth, `.supported` (K, h, w) bool or None)."""
+    (slam.KeyframeDepths: `.disps` (K, h, w) inverse depth, `.supported` (K, h, w) bool or None).
+
+    Which keyframes fall back (`from_ba`) is decided on construction, from the correction fields alone
+    (BA resolution), so that the map knows its sources before it fuses anything."""
 
     def __init__(self, priors: KeyframePriors, frame_indices: Sequence[int], ba_depths,
                  settings: PriorCorrection = PriorCorrection()) -> None:
         self.priors, self.frame_indices = priors, list(frame_indices)
         self.ba_depths, self.settings = ba_depths, settings
-        self.from_ba: set[int] = set()  # keyframes whose map depth is the BA depth
+        self.from_ba = {k for k in range(len(self)) if self._fit(k)[1].too_noisy(settings)}  # BA-depth keyframes
 
     def __len__(self) -> int:
         return len(self.frame_indices)
 
+    def _fit(self, k: int) -> tuple[np.ndarray, FittedCorrection]:
+        depth, confidence = self.priors.get(self.frame_indices[k])
+        supported = None if self.ba_depths.supported is None else self.ba_depths.supported[k]
+        return depth, fit_correction(depth, confidence, self.ba_depths.disps[k], supported, self.settings)
+
     def __getitem__(self, k: int) -> np.ndarray:
         if isinstance(k, slice):
             raise TypeError("CorrectedPriorDepths: index one keyframe at a time")
-        depth, confidence = self.priors.get(self.frame_indices[k])
-        supported = None if self.ba_depths.supported is None else self.ba_depths.supported[k]
-        corrected = corrected_prior_depth(depth, confidence, self.ba_depths.disps[k], supported, self.settings)
-        if corrected is None:
-            self.from_ba.add(k)
+        if k in self.from_ba:
             return self.ba_depths[k]
-        return corrected
+        depth, correction = self._fit(k)
+        return apply_correction(depth, correction)

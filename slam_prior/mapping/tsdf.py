@@ -33,17 +33,20 @@ class TSDFMap:
     (metres) are not fused; block_count: initial capacity in blocks of block_resolution³ voxels (a grid
     grows as needed); max_blocks: blocks of one part (12 bytes a voxel — float32 TSDF, uint16 weight and
     colour — so a part of 30,000 16³-voxel blocks takes about 1.4 GiB); at most MAX_GRID_VOXELS voxels;
-    weight_threshold: the fused weight (number of depth maps) a voxel needs to be extracted.
+    min_observations: the depth maps that must have seen a voxel for it to be part of the surface (Open3D
+    keeps voxels whose weight exceeds the threshold, so the threshold is min_observations − 0.5).
     """
 
     def __init__(self, voxel_size: float = 0.1, trunc_voxels: float = 4.0, depth_max: float = 40.0,
                  block_resolution: int = 16, block_count: int = 1000, device: str = "CPU:0",
-                 max_blocks: int = 30_000, weight_threshold: float = 1.0):
+                 max_blocks: int = 30_000, min_observations: int = 2):
         if not (np.isfinite(voxel_size) and voxel_size > 0):
             raise SlamPriorError(f"TSDF voxel size must be a positive number of metres, got {voxel_size}")
         if not depth_max > 0:
             raise SlamPriorError(f"TSDF depth_max must be positive, got {depth_max}")
         limit = MAX_GRID_VOXELS // block_resolution**3
+        if min_observations < 1:
+            raise SlamPriorError(f"TSDF min_observations must be at least 1, got {min_observations}")
         if not 1 <= max_blocks <= limit:
             raise SlamPriorError(f"TSDF max_blocks must be in 1..{limit} for {block_resolution}³-voxel blocks "
                                  f"(larger grids crash Open3D's mesh extraction), got {max_blocks}")
@@ -54,7 +57,7 @@ class TSDFMap:
         self.block_resolution = int(block_resolution)
         self.initial_blocks = int(block_count)
         self.max_blocks = int(max_blocks)
-        self.weight_threshold = float(weight_threshold)  # voxels of less weight are not part of the surface
+        self.min_observations = int(min_observations)
         self.n_integrated = 0  # depth maps fused, all parts
         self.n_skipped = 0  # depth maps with nothing to fuse (no valid depth in range, or none Open3D could place)
         self._surface = o3d.geometry.TriangleMesh()  # the extracted meshes of the closed parts, appended
@@ -72,6 +75,11 @@ class TSDFMap:
             block_count=self.initial_blocks,
             device=self.device,
         )
+
+    @property
+    def weight_threshold(self) -> float:
+        """Open3D's extraction threshold: a voxel of weight above it was seen by `min_observations` maps."""
+        return self.min_observations - 0.5
 
     @property
     def block_count(self) -> int:
@@ -190,5 +198,5 @@ class TSDFMap:
         blocks = self.grid.hashmap().key_tensor()
         result = self.grid.ray_cast(blocks, intrinsic, extrinsic, intrinsics.width, intrinsics.height,
                                     render_attributes=["depth"], depth_scale=1.0, depth_min=0.05,
-                                    depth_max=self.depth_max, weight_threshold=1.0)
+                                    depth_max=self.depth_max, weight_threshold=self.weight_threshold)
         return result["depth"].cpu().numpy()[..., 0].astype(np.float32)
