@@ -112,11 +112,29 @@ def test_position_embedding_uses_scale_factors_not_target_size():
     grid = encoder.pos_embed[:, 1:].reshape(1, 37, 37, -1).permute(0, 3, 1, 2)
     by_size = F.interpolate(grid, size=(8, 12), mode="bicubic", align_corners=False)
     by_size = by_size.permute(0, 2, 3, 1).reshape(1, 96, -1)
+    by_factor = F.interpolate(grid, scale_factor=(8.1 / 37, 12.1 / 37), mode="bicubic", align_corners=False)
+    by_factor = by_factor.permute(0, 2, 3, 1).reshape(1, 96, -1)
     ours = encoder.interpolate_pos_embed(8, 12)
     assert ours.shape == (1, 97, 96)
     torch.testing.assert_close(ours[:, :1], encoder.pos_embed[:, :1])
     assert (ours[:, 1:] - by_size).abs().max() > 1e-3
+    # the same samples as the reference's scale-factor call, to float32 rounding (which differs by 1e-5
+    # between that call in float32 and in float64 here)
+    assert (ours[:, 1:] - by_factor).abs().max() < 2e-5 * by_factor.abs().max()
     assert encoder.interpolate_pos_embed(37, 37) is encoder.pos_embed
+
+
+def test_bicubic_matrix_matches_the_scale_factor_interpolation_in_float64():
+    from slam_prior.prior.vit import bicubic_matrix
+
+    x = torch.randn(1, 3, 37, 37, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    for h, w in [(3, 2), (14, 46), (44, 76), (60, 100)]:
+        reference = F.interpolate(x, scale_factor=((h + 0.1) / 37, (w + 0.1) / 37), mode="bicubic",
+                                  align_corners=False)
+        ours = bicubic_matrix(h, 37).double() @ x @ bicubic_matrix(w, 37).double().T
+        assert ours.shape == reference.shape
+        assert (ours - reference).abs().max() < 1e-4  # the weights are float32
+        np.testing.assert_allclose(bicubic_matrix(h, 37).sum(1).numpy(), 1.0, atol=1e-6)  # a partition of unity
 
 
 def test_gru_keeps_state_when_update_gate_is_closed():

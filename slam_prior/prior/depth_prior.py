@@ -80,12 +80,13 @@ class DepthPrior:
         return cls.from_checkpoint(ASSETS / PRETRAINED[name], device=device, precision=precision)
 
     @classmethod
-    def from_onnx(cls, path: str | Path, threads: int | None = None) -> DepthPrior:
+    def from_onnx(cls, path: str | Path, threads: int | None = None,
+                  input_size: tuple[int, int] | None = None) -> DepthPrior:
         """A network exported by `slam-prior export-onnx`, run by onnxruntime on the CPU (float32) with the
-        same recipe as the torch model."""
+        same recipe as the torch model; `input_size` (H, W, multiples of 28) for a dynamic-size export."""
         from slam_prior.prior.onnx_export import OnnxNetwork
 
-        network = OnnxNetwork(path, threads)
+        network = OnnxNetwork(path, threads, input_size)
         return cls(network, network.metadata, "cpu", precision="fp32")
 
     @classmethod

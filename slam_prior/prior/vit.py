@@ -85,6 +85,37 @@ class Block(nn.Module):
         return x + self.ls2(self.mlp(self.norm2(x)))
 
 
+CUBIC_A = -0.75  # PyTorch's (and OpenCV's) bicubic convolution coefficient
+
+
+def bicubic_matrix(n_out: int, n_in: int, device=None) -> torch.Tensor:
+    """n_out × n_in float32 weights of 1-D bicubic resampling by the factor (n_out + 0.1) / n_in, as
+    F.interpolate(mode="bicubic", align_corners=False, scale_factor=...) samples: output i reads input
+    position (i + 0.5) / factor − 0.5 with the four taps around it, indices clamped to the border.
+
+    The factor is computed from a tensor (arange's last element), so that under torch.export n_out stays
+    symbolic."""
+    position = torch.arange(n_out, dtype=torch.float32, device=device)
+    count = position[-1:].double() + 1.0  # n_out as a tensor
+    step = (n_in / (count + 0.1)).float()  # 1 / factor, from float64 as PyTorch's kernel takes it
+    source = (position + 0.5) * step - 0.5
+    first = torch.floor(source)
+    t = source - first
+    a = CUBIC_A
+    weights = (
+        ((a * (t + 1) - 5 * a) * (t + 1) + 8 * a) * (t + 1) - 4 * a,
+        ((a + 2) * t - (a + 3)) * t * t + 1,
+        ((a + 2) * (1 - t) - (a + 3)) * (1 - t) * (1 - t) + 1,
+        ((a * (2 - t) - 5 * a) * (2 - t) + 8 * a) * (2 - t) - 4 * a,
+    )
+    columns = torch.arange(n_in, device=device)
+    matrix = torch.zeros(n_out, n_in, dtype=torch.float32, device=device)
+    for offset, weight in zip((-1, 0, 1, 2), weights, strict=True):
+        tap = (first.long() + offset).clamp(0, n_in - 1)
+        matrix = matrix + (tap[:, None] == columns[None, :]).float() * weight[:, None]
+    return matrix
+
+
 class VisionTransformer(nn.Module):
     """The encoder. `forward` returns ([4 token tensors], (h, w)) for a B×3×H×W normalised image."""
 
@@ -107,16 +138,19 @@ class VisionTransformer(nn.Module):
     def interpolate_pos_embed(self, h: int, w: int) -> torch.Tensor:
         """Positional embedding for an h × w patch grid, 1×(1 + h·w)×D.
 
-        Bicubic resampling of the stored grid is called with scale factors ((h+0.1)/G, (w+0.1)/G), not a
-        target size: the sampling positions follow those factors, as in the reference model.
+        Bicubic resampling of the stored grid with scale factors ((h+0.1)/G, (w+0.1)/G), not a target
+        size: the sampling positions follow those factors, as in the reference model (its
+        F.interpolate(scale_factor=...) call). Written as two matrix products whose weights come from the
+        grid size at run time, so that an ONNX export keeps the input size dynamic (the scale-factor
+        interpolation is traced as a constant).
         """
         g = self.pos_grid
         if h == g and w == g:
             return self.pos_embed
         dim = self.pos_embed.shape[-1]
-        grid = self.pos_embed[:, 1:].reshape(1, g, g, dim).permute(0, 3, 1, 2)
-        grid = F.interpolate(grid.float(), scale_factor=((h + 0.1) / g, (w + 0.1) / g), mode="bicubic",
-                             align_corners=False).to(self.pos_embed.dtype)
+        grid = self.pos_embed[:, 1:].reshape(1, g, g, dim).permute(0, 3, 1, 2).float()
+        rows, cols = bicubic_matrix(h, g, self.pos_embed.device), bicubic_matrix(w, g, self.pos_embed.device)
+        grid = (rows @ grid @ cols.T).to(self.pos_embed.dtype)
         grid = grid.permute(0, 2, 3, 1).reshape(1, h * w, dim)
         return torch.cat([self.pos_embed[:, :1], grid], dim=1)
 
