@@ -6,7 +6,7 @@ import argparse
 
 from slam_prior.errors import SlamPriorError
 
-HELP = "export the depth network to ONNX (float32, dynamic batch, optionally dynamic size) and check it with onnxruntime"
+HELP = "export the depth network to ONNX (float32, dynamic batch, optional dynamic size), checked with onnxruntime"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
