@@ -1,11 +1,11 @@
-"""Map quality: the keyframe map fused from the BA depth against the map fused from the depth prior
-corrected to the BA depth (`--map-depth ba|prior`), per scene and prior, on synthetic sequences with an
-exact ground-truth mesh.
+"""Map quality: the keyframe map fused from the BA depth, from the depth prior corrected to the BA depth
+and from that prior refined by the multi-view sweep where it is noisy (`--map-depth ba|prior|multiview`),
+per scene and prior, on synthetic sequences with an exact ground-truth mesh.
 
     .venv/bin/python eval/bench_map.py --scenes driving:150:0 indoor:60:5 --priors gt noisy-gt tiny-synth \
         --out runs/bench_map --results eval/results/map_quality.md
 
-Each scene is tracked once per prior; both maps are fused from that one run. Reconstruction metrics are
+Each scene is tracked once per prior; the three maps are fused from that one run. Reconstruction metrics are
 the pipeline's own: the aligned map against the true mesh, distances in metres, precision / recall /
 F-score at 2 map voxels, completeness and recall over the part of the true surface the keyframes saw.
 """
@@ -25,7 +25,7 @@ from slam_prior.slam import SlamConfig
 from slam_prior.synthetic import make_sequence, write_kitti_layout
 from slam_prior.viz import NullVisualizer
 
-SOURCES = ("ba", "prior")
+SOURCES = ("ba", "prior", "multiview")
 
 
 def scene_folder(spec: str, root: Path) -> Path:
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("runs/bench_map"))
     parser.add_argument("--results", type=Path, default=Path("eval/results/map_quality.md"))
     args = parser.parse_args(argv)
-    text = markdown_header("Map quality: BA depth vs the depth prior corrected to the BA depth",
+    text = markdown_header("Map quality: BA depth, the corrected depth prior and its multi-view refinement",
                            "python eval/bench_map.py " + " ".join(sys.argv[1:] if argv is None else argv))
     text += ("| scene | prior | map from | keyframes | ATE m | accuracy m | completeness m | precision | recall | "
              "F-score | threshold m | mesh MiB |\n| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: "

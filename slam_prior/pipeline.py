@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +22,7 @@ import open3d as o3d
 import yaml
 from tqdm import tqdm
 
+from slam_prior.errors import SlamPriorError
 from slam_prior.evaluation.odometry import evaluate_odometry
 from slam_prior.evaluation.plots import plot_segment_errors, plot_top_view
 from slam_prior.evaluation.reconstruction import Views, reconstruction_metrics
@@ -31,6 +32,7 @@ from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import write_kitti, write_tum
 from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_cloud
 from slam_prior.mapping.export import simplify_mesh
+from slam_prior.mapping.multiview import KeyframeSweep
 from slam_prior.mapping.prior_depth import CorrectedPriorDepths, KeyframePriors
 from slam_prior.prefetch import frames_with_predictions
 from slam_prior.priors import Prior, make_prior
@@ -175,21 +177,36 @@ def ground_truth_at(trajectory: Trajectory, gt_poses: Sequence[np.ndarray | None
                       np.stack([gt_poses[i] for i in gt_frames])).relative_to_first(), gt_frames
 
 
-def map_depths(summary: RunSummary, source: str = "prior") -> Sequence[np.ndarray]:
+MAP_SOURCES = ("prior", "multiview", "ba")
+
+
+def map_depths(summary: RunSummary, source: str = "prior",
+               rgb_of: Callable[[int], np.ndarray] | None = None) -> Sequence[np.ndarray]:
     """The keyframe depth maps the map fuses (working resolution): source 'prior' — the depth prior of
-    every keyframe corrected to the BA depth, when the run has a prior for all of them — or 'ba', the BA
-    depth itself (always so without a prior, as in monocular mode)."""
+    every keyframe corrected to the BA depth, when the run has a prior for all of them; the BA depth where
+    a keyframe's prior is too noisy for that — 'multiview' — the same, but a noisy keyframe's corrected
+    prior refined by a photometric sweep against its neighbours (`rgb_of(k)`: the k-th keyframe's image;
+    slower: about 0.5 s a noisy keyframe on two cores) — or 'ba', the BA depth itself (always so without a
+    prior, as in monocular mode)."""
+    if source not in MAP_SOURCES:
+        raise SlamPriorError(f"map depth source {source!r}: use one of {', '.join(MAP_SOURCES)}")
     result = summary.result
     depths = result.keyframe_depths
     priors = summary.keyframe_priors
-    if source == "prior" and priors is not None and priors.covers(result.keyframe_indices):
-        return CorrectedPriorDepths(priors, result.keyframe_indices, depths)
-    return depths
+    if source == "ba" or priors is None or not priors.covers(result.keyframe_indices):
+        return depths
+    refine = None
+    if source == "multiview":
+        if rgb_of is None:
+            raise SlamPriorError("map depth 'multiview' needs the keyframe images (rgb_of)")
+        refine = KeyframeSweep(rgb_of, result.keyframe_poses, result.segments, result.intrinsics)
+    return CorrectedPriorDepths(priors, result.keyframe_indices, depths, refine=refine)
 
 
 def min_observations(depths: Sequence[np.ndarray]) -> int:
     """Keyframes that must see a voxel for the map to keep it: one when every map is the corrected prior
-    (dense, with the prior's own depth edges), else two. A BA depth map is 1/8-resolution inverse depth
+    (dense, with the prior's own depth edges) or its multi-view refinement (each pixel confirmed by a
+    neighbouring keyframe), else two. A BA depth map is 1/8-resolution inverse depth
     interpolated across depth edges, and where a single keyframe saw a surface it holds little more than
     that keyframe's prior: a second view rejects both. (Synthetic room, `eval/bench_map.py`: with the gt
     prior one view lifts the F-score from 0.93 to 0.98; with the BA depth of a noisy prior it lowers it
@@ -205,12 +222,18 @@ def keyframe_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float
     first_inv = np.linalg.inv(result.trajectory.poses[0])
     poses = first_inv[None] @ result.keyframe_poses
     positions = summary.keyframe_positions()
-    depths = map_depths(summary, source)
-    tsdf = fuse_keyframes(depths, poses, result.intrinsics, lambda k: frames[int(positions[k])].rgb,
-                          voxel_size=voxel_size, min_observations=min_observations(depths))
+
+    def rgb_of(k: int) -> np.ndarray:
+        return frames[int(positions[k])].rgb
+
+    depths = map_depths(summary, source, rgb_of)
+    tsdf = fuse_keyframes(depths, poses, result.intrinsics, rgb_of, voxel_size=voxel_size,
+                          min_observations=min_observations(depths),
+                          scale_depths=depths.unrefined() if isinstance(depths, CorrectedPriorDepths) else None)
     if isinstance(depths, CorrectedPriorDepths):
-        logger.info("map: fused the corrected prior depth of %d keyframes, the BA depth of %d (prior too noisy)",
-                    len(depths) - len(depths.from_ba), len(depths.from_ba))
+        noisy = "refined by the multi-view sweep" if depths.refine is not None else "fused from the BA depth"
+        logger.info("map: fused the corrected prior depth of %d keyframes; %d with a noisy prior were %s",
+                    len(depths) - len(depths.noisy), len(depths.noisy), noisy)
     else:
         logger.info("map: fused the BA depth of %d keyframes", len(depths))
     return tsdf
@@ -272,7 +295,7 @@ class PipelineOptions:
     slam: SlamConfig = dataclasses.field(default_factory=SlamConfig)
     map: bool = True  # fuse the keyframes into a TSDF and export it
     voxel_size: float | None = None  # metres; None: from the keyframe depths
-    map_depth: str = "prior"  # what the map fuses: "prior" (corrected to the BA) or "ba"; see map_depths
+    map_depth: str = "prior"  # what the map fuses: "prior" (corrected to the BA), "multiview" or "ba"; see map_depths
     mesh_triangles: int | None = None  # decimate the written mesh to at most this many triangles
     viewer: str | None = None  # see slam_prior.viz.make_visualizer
     device: str = "cpu"  # of the depth network

@@ -2,6 +2,7 @@
 prior, trajectory files, TSDF map, metrics against the ground truth, the live-view recording and an
 interrupted run that keeps what it tracked."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -143,8 +144,19 @@ def test_room_map_from_the_corrected_prior_beats_the_ba_depth(tmp_path):
                               tmp_path / source)
         fscore[source] = result.metrics["reconstruction"]["fscore"]  # of the full mesh
     assert len(o3d.io.read_triangle_mesh(str(tmp_path / "ba" / "map_mesh.ply")).triangles) <= 3000
-    # measured F-score at 2 voxels (5 cm) over the seen surface: 0.949 from the prior, 0.928 from the BA depth
-    assert fscore["prior"] > 0.93 and fscore["prior"] > fscore["ba"] + 0.01
+    # measured F-score at 2 voxels (5 cm) over the seen surface: 0.994 from the prior, 0.928 from the BA depth
+    assert fscore["prior"] > 0.98 and fscore["prior"] > fscore["ba"] + 0.05
+
+
+def test_room_map_from_a_noisy_prior_refined_by_the_multiview_sweep(tmp_path):
+    root = write_kitti_layout(make_sequence("indoor", frames=20, seed=5), tmp_path / "room", progress=False)
+    fscore = {}
+    for source in ("prior", "multiview"):
+        result = run_pipeline(open_dataset(root, kind="kitti"),
+                              dataclasses.replace(options(map_depth=source), prior="noisy-gt"), tmp_path / source)
+        fscore[source] = result.metrics["reconstruction"]["fscore"]
+    # measured: 0.734 (every keyframe's prior too noisy: the BA depth), 0.914 refined
+    assert fscore["multiview"] > 0.88 and fscore["multiview"] > fscore["prior"] + 0.1
 
 
 def test_the_live_view_grows_by_each_keyframe_prior_depth(sequence_dir):

@@ -51,9 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     slam.add_argument("--device", help="device of the depth network: cpu (default), cuda, cuda:1, mps")
     output = parser.add_argument_group("map and view")
     output.add_argument("--map", action=ON_OFF, help="make the TSDF map of the keyframes (default on)")
-    output.add_argument("--map-depth", choices=["prior", "ba"],
+    output.add_argument("--map-depth", choices=["prior", "multiview", "ba"],
                         help="what the map fuses: prior (the depth prior at the working resolution, corrected to "
-                             "the BA depth; the default when there is a prior) or ba (the BA depth, 1/8 resolution)")
+                             "the BA depth; the default when there is a prior), multiview (the same, with a noisy "
+                             "keyframe prior refined by a photometric sweep against its neighbours: more accurate "
+                             "maps from a noisy prior, ~0.5 s a keyframe) or ba (the BA depth, 1/8 resolution)")
     output.add_argument("--mesh-triangles", type=int, metavar="N",
                         help="decimate map_mesh.ply to at most N triangles (quadric error); map_points.ply keeps all")
     output.add_argument("--voxel", type=float, help="TSDF voxel size in metres (default: from the depths)")

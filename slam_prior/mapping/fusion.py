@@ -31,11 +31,14 @@ def default_map_scale(depths: Sequence[np.ndarray]) -> tuple[float, float]:
 
 def fuse_keyframes(depths: Sequence[np.ndarray], poses: np.ndarray, intrinsics: Pinhole,
                    rgb_of: Callable[[int], np.ndarray | None], voxel_size: float | None = None,
-                   depth_max: float | None = None, min_observations: int = 2) -> TSDFMap:
+                   depth_max: float | None = None, min_observations: int = 2,
+                   scale_depths: Sequence[np.ndarray] | None = None) -> TSDFMap:
     """TSDF of K keyframes: depths K maps H×W (z-depth at `intrinsics`; an array, or a sequence whose maps
     are made one at a time), poses K×4×4 T_wc, `rgb_of(k)` the k-th keyframe's image at any size (resized
-    here) or None; min_observations: keyframes that must have seen a voxel (see `TSDFMap`)."""
-    auto_voxel, auto_max = default_map_scale(depths)
+    here) or None; min_observations: keyframes that must have seen a voxel (see `TSDFMap`); scale_depths:
+    the maps the default voxel and range come from (default `depths`; a cheaper stand-in for maps that are
+    costly to make)."""
+    auto_voxel, auto_max = default_map_scale(depths if scale_depths is None else scale_depths)
     tsdf = TSDFMap(voxel_size=voxel_size or auto_voxel, depth_max=depth_max or auto_max,
                    min_observations=min_observations)
     for k in range(len(depths)):

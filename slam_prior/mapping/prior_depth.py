@@ -12,7 +12,7 @@ r: a gross prior error, a moving object) or whose prior confidence is low are le
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -158,18 +158,25 @@ class KeyframePriors:
 
 class CorrectedPriorDepths(Sequence):
     """Keyframe depth maps for the map (working resolution, metres, 0 = invalid), made on access: the
-    stored prior of each keyframe corrected to its BA inverse depth (see `corrected_prior_depth`), or
-    `ba_depths[k]` where the prior is too noisy for that. ba_depths: the BA keyframe depths
-    (slam.KeyframeDepths: `.disps` (K, h, w) inverse depth, `.supported` (K, h, w) bool or None).
+    stored prior of each keyframe corrected to its BA inverse depth (see `corrected_prior_depth`). Where
+    the prior is too noisy for that (`noisy`), `refine(k, corrected)` when given (a multi-view
+    refinement, mapping/multiview.py), else the BA depth `ba_depths[k]`. ba_depths: the BA keyframe
+    depths (slam.KeyframeDepths: `.disps` (K, h, w) inverse depth, `.supported` (K, h, w) bool or None).
 
-    Which keyframes fall back (`from_ba`) is decided on construction, from the correction fields alone
-    (BA resolution), so that the map knows its sources before it fuses anything."""
+    Which keyframes are too noisy is decided on construction, from the correction fields alone (BA
+    resolution), so that the map knows its sources before it fuses anything."""
 
     def __init__(self, priors: KeyframePriors, frame_indices: Sequence[int], ba_depths,
-                 settings: PriorCorrection = PriorCorrection()) -> None:
+                 settings: PriorCorrection = PriorCorrection(),
+                 refine: Callable[[int, np.ndarray], np.ndarray] | None = None) -> None:
         self.priors, self.frame_indices = priors, list(frame_indices)
-        self.ba_depths, self.settings = ba_depths, settings
-        self.from_ba = {k for k in range(len(self)) if self._fit(k)[1].too_noisy(settings)}  # BA-depth keyframes
+        self.ba_depths, self.settings, self.refine = ba_depths, settings, refine
+        self.noisy = {k for k in range(len(self)) if self._fit(k)[1].too_noisy(settings)}
+
+    @property
+    def from_ba(self) -> set[int]:
+        """The keyframes whose map depth is the BA depth."""
+        return set() if self.refine is not None else self.noisy
 
     def __len__(self) -> int:
         return len(self.frame_indices)
@@ -180,9 +187,30 @@ class CorrectedPriorDepths(Sequence):
         return depth, fit_correction(depth, confidence, self.ba_depths.disps[k], supported, self.settings)
 
     def __getitem__(self, k: int) -> np.ndarray:
+        return self.get(k)
+
+    def get(self, k: int, refined: bool = True) -> np.ndarray:
+        """The k-th map; with refined=False a noisy keyframe's BA depth instead of its (costly) refinement."""
         if isinstance(k, slice):
             raise TypeError("CorrectedPriorDepths: index one keyframe at a time")
-        if k in self.from_ba:
+        if k in self.noisy and (self.refine is None or not refined):
             return self.ba_depths[k]
         depth, correction = self._fit(k)
-        return apply_correction(depth, correction)
+        corrected = apply_correction(depth, correction)
+        return self.refine(k, corrected) if k in self.noisy else corrected
+
+    def unrefined(self) -> Sequence[np.ndarray]:
+        """The maps with the BA depth where a keyframe would be refined: the cheap stand-in the map's
+        default scale is taken from (the same as without refinement)."""
+        return _Unrefined(self)
+
+
+class _Unrefined(Sequence):
+    def __init__(self, maps: CorrectedPriorDepths) -> None:
+        self.maps = maps
+
+    def __len__(self) -> int:
+        return len(self.maps)
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        return self.maps.get(k, refined=False)
