@@ -138,20 +138,25 @@ class VisionTransformer(nn.Module):
     def interpolate_pos_embed(self, h: int, w: int) -> torch.Tensor:
         """Positional embedding for an h × w patch grid, 1×(1 + h·w)×D.
 
-        Bicubic resampling of the stored grid with scale factors ((h+0.1)/G, (w+0.1)/G), not a target
-        size: the sampling positions follow those factors, as in the reference model (its
-        F.interpolate(scale_factor=...) call). Written as two matrix products whose weights come from the
-        grid size at run time, so that an ONNX export keeps the input size dynamic (the scale-factor
-        interpolation is traced as a constant).
+        Bicubic resampling of the stored grid is called with scale factors ((h+0.1)/G, (w+0.1)/G), not a
+        target size: the sampling positions follow those factors, as in the reference model. Under
+        torch.export (ONNX) the same resampling is two matrix products whose weights come from the grid
+        size at run time (`bicubic_matrix`), so that the input size stays dynamic: the scale-factor call
+        would be traced as a constant. The two agree to float32 rounding; eager mode keeps the reference's
+        call, whose exact floats the shipped weights were trained and measured with.
         """
         g = self.pos_grid
         if h == g and w == g:
             return self.pos_embed
         dim = self.pos_embed.shape[-1]
         grid = self.pos_embed[:, 1:].reshape(1, g, g, dim).permute(0, 3, 1, 2).float()
-        rows, cols = bicubic_matrix(h, g, self.pos_embed.device), bicubic_matrix(w, g, self.pos_embed.device)
-        grid = (rows @ grid @ cols.T).to(self.pos_embed.dtype)
-        grid = grid.permute(0, 2, 3, 1).reshape(1, h * w, dim)
+        if torch.compiler.is_exporting():
+            device = self.pos_embed.device
+            grid = bicubic_matrix(h, g, device) @ grid @ bicubic_matrix(w, g, device).T
+        else:
+            grid = F.interpolate(grid, scale_factor=((h + 0.1) / g, (w + 0.1) / g), mode="bicubic",
+                                 align_corners=False)
+        grid = grid.to(self.pos_embed.dtype).permute(0, 2, 3, 1).reshape(1, h * w, dim)
         return torch.cat([self.pos_embed[:, :1], grid], dim=1)
 
     def forward(self, image: torch.Tensor) -> tuple[list[torch.Tensor], tuple[int, int]]:
