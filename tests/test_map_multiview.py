@@ -47,6 +47,8 @@ def test_what_no_view_confirms_is_left_out():
     flat = np.full_like(keyframe, 128.0)  # no texture: no correlation to score
     start = np.full(keyframe.shape, WALL_Z, np.float32)
     assert not sweep_refine(start, flat, [(flat, np.linalg.inv(translation(0.3)))], CAMERA).any()
+    still = sweep_refine(start * 1.05, keyframe, [(keyframe, np.eye(4))], CAMERA)  # no baseline: no parallax
+    assert not still.any()
     far_off = start * 1.4  # the truth lies outside the ±15 % band searched
     refined = sweep_refine(far_off, keyframe, [(view_of_wall(0.3), np.linalg.inv(translation(0.3)))], CAMERA)
     assert (refined > 0).mean() < 0.05

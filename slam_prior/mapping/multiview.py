@@ -4,7 +4,8 @@ Where the prior is too noisy to be fused once corrected to the BA depth (its err
 1/8-resolution BA depth can follow), the corrected prior is still a good start: each pixel's depth is
 searched in a band of ±`half_range` (relative) around it. Every hypothesis d·e^δ is projected into the
 neighbouring keyframes at their BA poses and scored by zero-mean normalised cross-correlation (ZNCC) of a
-(2·window + 1)² patch of grey values; the score is averaged over the neighbours that see the pixel, the
+(2·window + 1)² patch of grey values, by the neighbours that see the pixel with parallax (the band moves its
+projection by `min_band_px` or more) and texture; the score is averaged over them, the
 best δ refined by a parabola through its neighbours in δ. Pixels whose best mean cost (1 − ZNCC) stays
 above `max_cost`, whose best δ lies on the band's edge, or that no neighbour sees are left out: what is
 kept was confirmed by another view. A plane sweep restricted to a band around a prior, with OpenCV for the
@@ -33,6 +34,8 @@ class SweepSettings:
     neighbours: int = 2  # keyframes on each side of the refined one (of the same tracking segment)
     window: int = 3  # ZNCC patch half-width, working pixels
     max_cost: float = 0.5  # a pixel is kept when its best mean 1 − ZNCC is below this
+    min_band_px: float = 1.0  # a neighbour scores a pixel only if the band moves its projection this far
+    min_texture: float = 1.0  # grey-value variance (0–255 scale) below which a patch is flat: not scored
     min_depth: float = 0.05  # metres: projections nearer to a neighbour camera are not scored
 
 
@@ -43,9 +46,10 @@ def grey(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
 
 
-def zncc_cost(reference: np.ndarray, warped: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
+def zncc_cost(reference: np.ndarray, warped: np.ndarray, valid: np.ndarray, window: int,
+              min_texture: float = 1.0) -> np.ndarray:
     """1 − ZNCC of the patches around each pixel over the valid pixels of the warped image (H×W in [0, 2]);
-    NaN where fewer than 80 % of a patch is valid or either patch is flat."""
+    NaN where fewer than 80 % of a patch is valid or either patch is flat (variance ≤ `min_texture`)."""
     size = (2 * window + 1, 2 * window + 1)
     weight = valid.astype(np.float32)
 
@@ -57,9 +61,19 @@ def zncc_cost(reference: np.ndarray, warped: np.ndarray, valid: np.ndarray, wind
     var_a = mean(reference * reference) - mean_a * mean_a
     var_b = mean(warped * warped) - mean_b * mean_b
     covariance = mean(reference * warped) - mean_a * mean_b
-    product = var_a * var_b
-    ok = (count >= 0.8 * size[0] * size[1]) & (product > 1e-2)
-    return np.where(ok, 1.0 - covariance / np.sqrt(np.maximum(product, 1e-12)), np.nan).astype(np.float32)
+    ok = (count >= 0.8 * size[0] * size[1]) & (var_a > min_texture) & (var_b > min_texture)
+    product = np.maximum(var_a * var_b, 1e-12)
+    return np.where(ok, 1.0 - covariance / np.sqrt(product), np.nan).astype(np.float32)
+
+
+def project(rotated: np.ndarray, t: np.ndarray, delta: float, camera: Pinhole, min_depth: float):
+    """Pixel coordinates (u, v) and depth z in the neighbour of the hypothesis e^δ·R·X + t (H×W each)."""
+    x = np.float32(np.exp(delta)) * rotated + t
+    z = x[..., 2]
+    inverse = 1.0 / np.where(z > min_depth, z, 1.0)
+    u = (camera.fx * x[..., 0] * inverse + camera.cx).astype(np.float32)
+    v = (camera.fy * x[..., 1] * inverse + camera.cy).astype(np.float32)
+    return u, v, z
 
 
 def sweep_refine(depth: np.ndarray, image: np.ndarray, neighbours: Sequence[tuple[np.ndarray, np.ndarray]],
@@ -75,15 +89,13 @@ def sweep_refine(depth: np.ndarray, image: np.ndarray, neighbours: Sequence[tupl
     for neighbour, T_nk in neighbours:
         rotated = points @ np.asarray(T_nk[:3, :3], np.float32).T  # R·X; a hypothesis is e^δ·R·X + t
         t = np.asarray(T_nk[:3, 3], np.float32)
+        (u0, v0, _), (u1, v1, _) = (project(rotated, t, d, camera, settings.min_depth) for d in deltas[[0, -1]])
+        parallax = start & (np.hypot(u1 - u0, v1 - v0) >= settings.min_band_px)  # else every δ looks alike
         for i, delta in enumerate(deltas):
-            x = np.float32(np.exp(delta)) * rotated + t
-            z = x[..., 2]
-            inverse = 1.0 / np.where(z > settings.min_depth, z, 1.0)
-            u = (camera.fx * x[..., 0] * inverse + camera.cx).astype(np.float32)
-            v = (camera.fy * x[..., 1] * inverse + camera.cy).astype(np.float32)
-            valid = start & (z > settings.min_depth) & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+            u, v, z = project(rotated, t, delta, camera, settings.min_depth)
+            valid = parallax & (z > settings.min_depth) & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
             warped = cv2.remap(neighbour, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            cost = zncc_cost(image, warped, valid, settings.window)
+            cost = zncc_cost(image, warped, valid, settings.window, settings.min_texture)
             scored = np.isfinite(cost)
             total[i] += np.where(scored, cost, 0.0)
             seen[i] += scored

@@ -193,6 +193,7 @@ class CorrectedPriorDepths(Sequence):
         """The k-th map; with refined=False a noisy keyframe's BA depth instead of its (costly) refinement."""
         if isinstance(k, slice):
             raise TypeError("CorrectedPriorDepths: index one keyframe at a time")
+        k = range(len(self))[k]  # a negative index names the same keyframe as its positive one
         if k in self.noisy and (self.refine is None or not refined):
             return self.ba_depths[k]
         depth, correction = self._fit(k)
