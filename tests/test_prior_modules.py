@@ -118,9 +118,10 @@ def test_position_embedding_uses_scale_factors_not_target_size():
     assert ours.shape == (1, 97, 96)
     torch.testing.assert_close(ours[:, :1], encoder.pos_embed[:, :1])
     assert (ours[:, 1:] - by_size).abs().max() > 1e-3
-    # the same samples as the reference's scale-factor call, to float32 rounding (which differs by 1e-5
-    # between that call in float32 and in float64 here)
-    assert (ours[:, 1:] - by_factor).abs().max() < 2e-5 * by_factor.abs().max()
+    torch.testing.assert_close(ours[:, 1:], by_factor, rtol=0, atol=0)  # eager mode: the reference's call
+    from slam_prior.prior.vit import bicubic_matrix  # the form used under export: the same to float32 rounding
+    exported = (bicubic_matrix(8, 37) @ grid @ bicubic_matrix(12, 37).T).permute(0, 2, 3, 1).reshape(1, 96, -1)
+    assert (exported - by_factor).abs().max() < 2e-5 * by_factor.abs().max()
     assert encoder.interpolate_pos_embed(37, 37) is encoder.pos_embed
 
 

@@ -106,6 +106,9 @@ class OnnxNetwork:
             if not self.dynamic_size:
                 raise SlamPriorError(f"{path}: exported for {self.config.input_size[0]}×{self.config.input_size[1]} "
                                      "inputs only; export it with --dynamic-size to choose the input size")
+            if max(input_size) > 28 * MAX_SIDE_PATCHES:
+                raise SlamPriorError(f"{path}: input size {input_size} beyond the export's {28 * MAX_SIDE_PATCHES} "
+                                     "pixels a side")
             self.config = dataclasses.replace(self.config, input_size=tuple(input_size))  # checks multiples of 28
         self.metadata = {"cstm_mode": props["cstm_mode"], "canonical_focal": float(props["canonical_focal"]),
                          "training_data": f"ONNX export {path.name}", "metrics": {}}
