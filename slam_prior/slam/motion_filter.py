@@ -28,18 +28,35 @@ class Motion:
     mean_flow: float  # px: the larger of the mean matched flow and the mean flow the fitted pose induces
     matched: float  # fraction of pixels matched with weight > MATCHED_WEIGHT
     pose: torch.Tensor  # (7,) world-to-camera estimate of the new frame (motion-only fit)
+    target: np.ndarray  # (h, w, 2) the keyframe's pixels matched in the new frame (BA px)
+    weight: np.ndarray  # (h, w, 2) their weights
 
 
 def match_keyframe(
     buffer: KeyframeBuffer, k: int, pose_guess: torch.Tensor, features, source: CorrespondenceSource,
-    intrinsics: torch.Tensor,
+    intrinsics: torch.Tensor, seed: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Match keyframe k into a frame guessed at `pose_guess` (world-to-camera), seeded by that guess."""
-    poses = torch.stack([buffer.poses[k], pose_guess])
-    disps = buffer.disps[k:k + 1].expand(2, -1, -1)
-    rep = reproject(poses, disps, intrinsics, torch.tensor([0]), torch.tensor([1]))
-    seed = torch.where(rep.valid[0, ..., None], rep.coords[0], torch.full_like(rep.coords[0], float("nan")))
-    return source.match(buffer.features[k], features, seed.numpy())
+    """Match keyframe k into a frame guessed at `pose_guess` (world-to-camera), seeded by that guess, or by
+    `seed` (h, w, 2 BA px in the new frame, NaN where unknown) when given."""
+    if seed is None:
+        poses = torch.stack([buffer.poses[k], pose_guess])
+        disps = buffer.disps[k:k + 1].expand(2, -1, -1)
+        rep = reproject(poses, disps, intrinsics, torch.tensor([0]), torch.tensor([1]))
+        nan = torch.full_like(rep.coords[0], float("nan"))
+        seed = torch.where(rep.valid[0, ..., None], rep.coords[0], nan).numpy()
+    return source.match(buffer.features[k], features, seed)
+
+
+def chained_seed(motion: Motion) -> np.ndarray:
+    """A seed for matching the same keyframe into the next frame: this frame's matches, and the median
+    matched flow where nothing matched (small frame-to-frame steps then stay small for the matcher, however
+    far the frames drift from the keyframe)."""
+    good = matched_pixels(motion.weight)
+    if not good.any():
+        return np.full(motion.target.shape, np.nan, np.float32)
+    grid = pixel_coordinates(*motion.target.shape[:2], np.float32)
+    flow = np.median((motion.target - grid)[good], axis=0)
+    return np.where(good[..., None], motion.target, grid + flow).astype(np.float32)
 
 
 class MotionFilter:
@@ -50,9 +67,11 @@ class MotionFilter:
         self.source = source
         self.intrinsics = intrinsics
 
-    def measure(self, buffer: KeyframeBuffer, k: int, features, pose_guess: torch.Tensor) -> Motion:
-        """Match keyframe k against a new frame whose pose is guessed as `pose_guess` (world-to-camera)."""
-        target, weight = match_keyframe(buffer, k, pose_guess, features, self.source, self.intrinsics)
+    def measure(self, buffer: KeyframeBuffer, k: int, features, pose_guess: torch.Tensor,
+                seed: np.ndarray | None = None) -> Motion:
+        """Match keyframe k against a new frame whose pose is guessed as `pose_guess` (world-to-camera);
+        `seed` as in `match_keyframe`."""
+        target, weight = match_keyframe(buffer, k, pose_guess, features, self.source, self.intrinsics, seed)
         matched = float(matched_pixels(weight).mean())
         pose = refine_pose(buffer.poses[k], buffer.disps[k], self.intrinsics, pose_guess,
                            torch.from_numpy(target).double(), torch.from_numpy(weight).double())
@@ -67,4 +86,4 @@ class MotionFilter:
         raw = float(np.linalg.norm(target - grid, axis=-1)[good].mean()) if good.any() else 0.0
         # the induced flow counts the pixels that failed to match; the matched flow does not depend on the
         # keyframe's depth, which is only a guess before the first BA of a monocular run
-        return Motion(max(induced, raw), matched, pose)
+        return Motion(max(induced, raw), matched, pose, target, weight)

@@ -26,8 +26,9 @@ from slam_prior.slam.filler import FrameRecord, fill
 from slam_prior.slam.frontend import Frontend, FrontendOptions
 from slam_prior.slam.graph import FactorGraph
 from slam_prior.slam.keyframes import KeyframeBuffer
-from slam_prior.slam.motion_filter import MotionFilter
+from slam_prior.slam.motion_filter import Motion, MotionFilter, chained_seed
 from slam_prior.slam.se3_library import se3_library
+from slam_prior.slam.two_view import TwoViewOptions, fit_two_view
 from slam_prior.types import DepthPrediction, Frame, Trajectory
 
 logger = logging.getLogger(__name__)
@@ -53,6 +54,7 @@ class SlamConfig:
     run_global_ba: bool = True  # global BA at terminate()
     refine_filled: bool = True  # motion-only refinement of non-keyframe poses
     lie_library: str = "pypose"  # or "lietorch" (princeton-vl lietorch, optional): see slam/se3_library.py
+    two_view: TwoViewOptions = field(default_factory=TwoViewOptions)  # start of a monocular segment
     frontend: FrontendOptions = field(default_factory=FrontendOptions)
     global_ba: BackendOptions = field(default_factory=BackendOptions)
     ba: BAOptions = field(default_factory=BAOptions)
@@ -167,7 +169,9 @@ class SlamSystem:
         self.ba_camera: Pinhole | None = None
         self.records: list[FrameRecord] = []
         self.segment = 0
-        self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0, "track_seconds": 0.0,
+        self._start_seed: np.ndarray | None = None  # matches of the frame before, while a segment starts
+        self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
+                      "waited_for_parallax": 0, "started_without_parallax": 0, "track_seconds": 0.0,
                       "track_cpu_seconds": 0.0}
 
     # ------------------------------------------------------------------ set-up
@@ -271,8 +275,9 @@ class SlamSystem:
             self.stats["textureless"] += 1
             logger.debug("frame %d: textureless, skipped", frame.index)
         else:
+            starting = self._starting(last)
             guess = self._predict(frame.timestamp)
-            motion = self.motion.measure(self.buffer, last, features, guess)
+            motion = self.motion.measure(self.buffer, last, features, guess, self._start_seed if starting else None)
             if motion.matched < self.config.min_matched:
                 # a poor guess warps the image the wrong way: try again from the keyframe's own pose
                 retry = self.motion.measure(self.buffer, last, features, self.buffer.poses[last].clone())
@@ -280,6 +285,7 @@ class SlamSystem:
             if motion.matched < self.config.min_matched:
                 self.stats["tracking_lost"] += 1
                 self.segment += 1
+                self._start_seed = None
                 logger.warning(
                     "frame %d: tracking lost (%.0f%% of pixels matched); starting segment %d at the last pose",
                     frame.index, 100 * motion.matched, self.segment,
@@ -287,11 +293,50 @@ class SlamSystem:
                 k = self._add_keyframe(frame, features, self.buffer.poses[last].clone(), prior, alpha)
                 self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
                 return
-            if motion.mean_flow > self.config.keyframe_flow or motion.matched < self.config.keyframe_matched:
-                k = self._add_keyframe(frame, features, motion.pose, prior, alpha)
+            if starting:
+                pose = self._two_view_pose(frame.index, last, motion)
+            elif motion.mean_flow > self.config.keyframe_flow or motion.matched < self.config.keyframe_matched:
+                pose = motion.pose
+            else:
+                pose = None
+            if pose is not None:
+                k = self._add_keyframe(frame, features, pose, prior, alpha)
                 self.frontend.add_keyframe(k)
                 last, is_keyframe = k, True
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, is_keyframe))
+
+    def _starting(self, last: int) -> bool:
+        """Whether keyframe `last` is the only one of a monocular segment (its second keyframe is yet to come)."""
+        return last == self.buffer.segment_start(last) and not bool((self.buffer.alpha[last] > 0).any())
+
+    def _two_view_pose(self, index: int, last: int, motion: Motion) -> torch.Tensor | None:
+        """World-to-camera pose of the second keyframe of a monocular segment, or None to wait: the frame
+        becomes it once the pair has the parallax and inliers of `two_view`, with the two-view pose, and the
+        first keyframe takes its triangulated inverse depth. Meanwhile every frame is matched to the first
+        keyframe from the previous frame's matches. A pair about to lose its matches (rotation in place)
+        starts anyway, from the two-view fit if there is one, else from the motion-only fit."""
+        b, options = self.buffer, self.config.two_view
+        fit = fit_two_view(motion.target, motion.weight, self.ba_camera, float(1.0 / b.disps[last].median()),
+                           options)
+        leaving = motion.matched < self.config.keyframe_matched
+        wanted = leaving or motion.mean_flow > self.config.keyframe_flow  # the rule of every other keyframe
+        if not (wanted and fit.accepted(options)) and not leaving:
+            if wanted:
+                self.stats["waited_for_parallax"] += 1
+            logger.debug("frame %d: first keyframe pair not started (parallax %.2f px, inliers %.0f%%)",
+                         index, fit.parallax, 100 * fit.inlier_fraction)
+            self._start_seed = chained_seed(motion)
+            return None
+        self._start_seed = None
+        if not fit.accepted(options):
+            self.stats["started_without_parallax"] += 1
+            logger.warning("frame %d: segment %d starts with little two-view parallax (%.2f BA px, %.0f%% "
+                           "inliers); its first depths are weakly determined", index, self.segment, fit.parallax,
+                           100 * fit.inlier_fraction)
+        if fit.pose is None:
+            return motion.pose
+        b.disps[last] = torch.from_numpy(fit.inverse_depth)
+        return lie.from_matrix(torch.from_numpy(fit.pose) @ lie.matrix(b.poses[last]))
 
     def live_pose(self) -> tuple[np.ndarray, bool]:
         """For a live view: T_wc of the keyframe the last tracked frame is anchored to (its final pose
