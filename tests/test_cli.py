@@ -39,3 +39,18 @@ def test_run_without_intrinsics_names_the_fix(tmp_path, capsys):
     write_rgb(tmp_path / "0.png", np.zeros((20, 30, 3), np.uint8))
     assert main(["run", str(tmp_path)]) == 2
     assert "--fx" in capsys.readouterr().err
+
+
+def test_run_takes_ground_truth_poses_for_a_folder(tmp_path, capsys):
+    folder = tmp_path / "drive"
+    folder.mkdir()
+    for i in range(3):
+        write_rgb(folder / f"{i}.png", np.zeros((20, 30, 3), np.uint8))
+    poses = tmp_path / "oxts_poses.txt"
+    poses.write_text("".join(f"1 0 0 0 0 1 0 0 0 0 1 {i}\n" for i in range(3)))
+    assert main(["run", str(folder), "--fx", "25"]) == 0
+    assert "ground truth: none" in capsys.readouterr().out
+    assert main(["run", str(folder), "--fx", "25", "--gt", str(poses)]) == 0
+    assert "ground truth: gt_pose" in capsys.readouterr().out
+    assert main(["run", str(folder), "--fx", "25", "--gt", str(tmp_path / "missing.txt")]) == 2
+    assert "ground-truth file not found" in capsys.readouterr().err

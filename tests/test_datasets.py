@@ -197,6 +197,44 @@ def test_video_loader(tmp_path):
         assert bright[i * 10 + 5] and not bright[(i * 10 + 35) % 64]
 
 
+def _folder_of(tmp_path, n=4):
+    folder = tmp_path / "drive"
+    folder.mkdir()
+    for i in range(n):
+        write_rgb(folder / f"{i:04d}.png", np.full((8, 8, 3), 10 * i, np.uint8))
+    return folder
+
+
+def test_image_folder_takes_kitti_poses_beside_the_images_or_by_option(tmp_path):
+    folder = _folder_of(tmp_path)
+    assert open_dataset(folder, fx=5.0)[0].gt_pose is None
+    (folder / "poses.txt").write_text("".join(f"1 0 0 {0.1 * i} 0 1 0 0 0 0 1 {1.5 * i}\n" for i in range(4)))
+    ds = open_dataset(folder, fx=5.0, stride=2)
+    assert ds[1].index == 2 and ds[1].gt_pose[:3, 3] == pytest.approx([0.2, 0.0, 3.0])
+    other = tmp_path / "raw_oxts_poses.txt"
+    other.write_text("".join(f"1 0 0 0 0 1 0 0 0 0 1 {2.0 * i}\n" for i in range(4)))
+    assert open_dataset(folder, fx=5.0, ground_truth=other)[3].gt_pose[2, 3] == pytest.approx(6.0)
+    other.write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
+    with pytest.raises(SlamPriorError, match="1 KITTI poses for 4 frames"):
+        open_dataset(folder, fx=5.0, ground_truth=other)
+
+
+def test_image_folder_pairs_a_tum_trajectory_by_timestamp(tmp_path):
+    folder = _folder_of(tmp_path)
+    (folder / "times.txt").write_text("10.00\n10.10\n10.20\n10.30\n")
+    # poses at 10.005 (5 ms off frame 0), 10.19 (10 ms off frame 2) and 10.35 (50 ms from frame 3: too far)
+    (folder / "groundtruth.txt").write_text("# t x y z qx qy qz qw\n10.005 1 0 0 0 0 0 1\n10.19 2 0 0 0 0 0 1\n"
+                                            "10.35 3 0 0 0 0 0 1\n")
+    ds = open_dataset(folder, fx=5.0)
+    assert [None if f.gt_pose is None else f.gt_pose[0, 3] for f in ds] == [1.0, None, 2.0, None]
+    (folder / "groundtruth.txt").write_text("50.0 1 0 0 0 0 0 1\n")
+    with pytest.raises(SlamPriorError, match="no pose within 0.02 s"):
+        open_dataset(folder, fx=5.0)
+    (folder / "groundtruth.txt").write_text("1 2 3\n")
+    with pytest.raises(SlamPriorError, match="rows of 3 numbers"):
+        open_dataset(folder, fx=5.0)
+
+
 @pytest.mark.parametrize(
     "make, kind, match",
     [

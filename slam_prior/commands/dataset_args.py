@@ -7,7 +7,8 @@ from pathlib import Path
 
 from slam_prior.datasets import KINDS, FrameSequence, open_dataset
 
-DATASET_SETTINGS = ("path", "dataset", "sequence", "start", "end", "stride", "fx", "fy", "cx", "cy", "dist", "camera")
+DATASET_SETTINGS = ("path", "dataset", "sequence", "start", "end", "stride", "fx", "fy", "cx", "cy", "dist", "camera",
+                    "gt")
 DATASET_DEFAULTS = {"dataset": "auto", "start": 0, "stride": 1}  # options left unset (None) take these
 
 
@@ -28,6 +29,10 @@ def add_dataset_arguments(parser: argparse.ArgumentParser, path_optional: bool =
                        help="lens distortion (OpenCV model) of image folders and videos; frames are undistorted "
                             "on load (also the key 'dist' of intrinsics.yaml)")
     group.add_argument("--camera", help="KITTI camera 2|3 (default 2) or TUM camera fr1|fr2|fr3 (default: by name)")
+    group.add_argument("--gt", metavar="POSES",
+                       help="ground-truth poses of an image folder or video: a KITTI pose file (one row per frame, "
+                            "e.g. made from KITTI raw OXTS) or a TUM file paired by timestamp (a folder's poses.txt "
+                            "or groundtruth.txt is found by itself)")
 
 
 def distortion(text: str) -> tuple[float, ...]:
@@ -47,6 +52,7 @@ def dataset_settings(args: argparse.Namespace) -> dict:
     out.update({name: default for name, default in DATASET_DEFAULTS.items() if out[name] is None})
     out["path"] = str(Path(args.path).resolve())
     out["dist"] = None if args.dist is None else list(args.dist)
+    out["gt"] = None if args.gt is None else str(Path(args.gt).resolve())
     return out
 
 
@@ -54,4 +60,4 @@ def open_dataset_from_args(args: argparse.Namespace) -> FrameSequence:
     settings = dataset_settings(args)
     options = {name: settings[name] for name in ("sequence", "fx", "fy", "cx", "cy", "camera")}
     return open_dataset(args.path, kind=settings["dataset"], stride=settings["stride"], start=settings["start"],
-                        end=settings["end"], dist=args.dist, **options)
+                        end=settings["end"], dist=args.dist, ground_truth=settings["gt"], **options)

@@ -1,6 +1,7 @@
 """A folder of images (sorted naturally) with intrinsics from options or an intrinsics file.
 
-Timestamps come from `times.txt` beside the images (one per image) or are index / fps.
+Timestamps come from `times.txt` beside the images (one per image) or are index / fps. Ground-truth poses
+from `ground_truth` (a KITTI or TUM file) or a `poses.txt` / `groundtruth.txt` beside the images.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from slam_prior.datasets.base import FrameSequence, list_images
+from slam_prior.datasets.ground_truth import find_in_folder, frame_poses
 from slam_prior.datasets.intrinsics import resolve_intrinsics
 from slam_prior.errors import SlamPriorError
 from slam_prior.io.images import read_rgb
@@ -20,7 +22,7 @@ from slam_prior.types import Frame
 class ImageFolder(FrameSequence):
     def __init__(self, path: str | Path, fps: float = 10.0, fx: float | None = None, fy: float | None = None,
                  cx: float | None = None, cy: float | None = None,
-                 dist: tuple[float, ...] | None = None):
+                 dist: tuple[float, ...] | None = None, ground_truth: str | Path | None = None):
         path = Path(path)
         self.root = path
         self.name = f"image_folder {path.name}"
@@ -37,6 +39,9 @@ class ImageFolder(FrameSequence):
             if not fps > 0:
                 raise SlamPriorError(f"fps must be positive, got {fps}")
             self.timestamps = np.arange(len(self.images)) / float(fps)
+        ground_truth = ground_truth if ground_truth is not None else find_in_folder(path)
+        self.gt_poses = [None] * len(self.images) if ground_truth is None else frame_poses(ground_truth,
+                                                                                           self.timestamps)
 
     def __len__(self) -> int:
         return len(self.images)
@@ -47,5 +52,6 @@ class ImageFolder(FrameSequence):
             timestamp=float(self.timestamps[index]),
             rgb=self._read_checked_rgb(self.images[index]),
             intrinsics=self.intrinsics,
+            gt_pose=self.gt_poses[index],
             source=str(self.images[index]),
         )

@@ -1,5 +1,6 @@
 """A video file read through OpenCV, intrinsics as for an image folder (options or an intrinsics
-file beside the video). Frames are decoded on demand; reading in order does not seek."""
+file beside the video). Frames are decoded on demand; reading in order does not seek. Ground-truth poses
+from `ground_truth` (a KITTI or TUM file; frame times are index / fps)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import cv2
 import numpy as np
 
 from slam_prior.datasets.base import FrameSequence
+from slam_prior.datasets.ground_truth import frame_poses
 from slam_prior.datasets.intrinsics import resolve_intrinsics
 from slam_prior.errors import SlamPriorError
 from slam_prior.types import Frame
@@ -19,7 +21,7 @@ VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpe
 class Video(FrameSequence):
     def __init__(self, path: str | Path, fx: float | None = None, fy: float | None = None,
                  cx: float | None = None, cy: float | None = None,
-                 dist: tuple[float, ...] | None = None):
+                 dist: tuple[float, ...] | None = None, ground_truth: str | Path | None = None):
         path = Path(path)
         if not path.is_file():
             raise SlamPriorError(f"{path}: video file not found; check the path")
@@ -36,6 +38,8 @@ class Video(FrameSequence):
         height, width = first.shape[:2]
         options = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "dist": dist}
         self.intrinsics = resolve_intrinsics(options, path.parent, width, height)
+        times = [self._timestamp(i) for i in range(self._frame_count)]
+        self.gt_poses = [None] * self._frame_count if ground_truth is None else frame_poses(ground_truth, times)
 
     def _open(self) -> cv2.VideoCapture:
         capture = cv2.VideoCapture(str(self.path))
@@ -67,6 +71,8 @@ class Video(FrameSequence):
         h, w = rgb.shape[:2]
         if (w, h) != self.intrinsics.size:
             raise SlamPriorError(f"{self.path}: frame {index} is {w}×{h}, the first frame is {self.intrinsics.size}")
-        timestamp = index / self.fps if self.fps > 0 else float(index)
-        return Frame(index=index, timestamp=timestamp, rgb=rgb, intrinsics=self.intrinsics,
-                     source=f"{self.path}#{index}")
+        return Frame(index=index, timestamp=self._timestamp(index), rgb=rgb, intrinsics=self.intrinsics,
+                     gt_pose=self.gt_poses[index], source=f"{self.path}#{index}")
+
+    def _timestamp(self, index: int) -> float:
+        return index / self.fps if self.fps > 0 else float(index)
