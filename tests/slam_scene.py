@@ -46,22 +46,31 @@ class Street:
         self.scale = texels_per_metre
         self.flat = flat
 
-    def render(self, T_wc: np.ndarray, camera: Pinhole = CAMERA) -> tuple[np.ndarray, np.ndarray]:
-        """RGB uint8 (H, W, 3) and z-depth float32 (H, W) of the camera with pose T_wc."""
+    def render(self, T_wc: np.ndarray, camera: Pinhole = CAMERA,
+               car: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """RGB uint8 (H, W, 3) and z-depth float32 (H, W) of the camera with pose T_wc; `car` (x, z): the centre
+        of a textured board 3 m wide and 2.5 m tall standing on the ground across the street (a moving object
+        when it changes from frame to frame)."""
         rays_c = camera.rays().reshape(-1, 3)
         d = rays_c @ T_wc[:3, :3].T
         o = T_wc[:3, 3]
         best = np.full(len(d), np.inf)
         grey = np.full(len(d), 150.0, np.float32)
         planes = [(1, 1.5, (0, 2), 0), (0, -6.0, (2, 1), 1), (0, 6.0, (2, 1), 2)]
+        if car is not None:
+            planes.append((2, car[1], (0, 1), 1))
         for axis, offset, uv_axes, tex in planes:
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = (offset - o[axis]) / d[:, axis]
             hit = (t > 0) & (t < best) & np.isfinite(t)
+            if axis == 2:  # the car: only its rectangle
+                p = o + np.nan_to_num(t)[:, None] * d
+                hit &= (np.abs(p[:, 0] - car[0]) < 1.5) & (p[:, 1] > -1.0) & (p[:, 1] < 1.5)
             best[hit] = t[hit]
             p = o + t[hit, None] * d[hit]
             if not self.flat:
-                u = (p[:, uv_axes[0]] * self.scale) % 512
+                shift = car[0] if axis == 2 else 0.0  # the car's texture moves with it
+                u = ((p[:, uv_axes[0]] - shift) * self.scale) % 512
                 v = (p[:, uv_axes[1]] * self.scale) % 512
                 grey[hit] = _bilinear_wrap(self.textures[tex], u, v)
         depth = np.where(best * rays_c[:, 2] < FAR, best * rays_c[:, 2], 0.0)

@@ -156,3 +156,28 @@ def test_bad_input_is_rejected(street):
         SlamSystem().terminate()
     with pytest.raises(SlamPriorError, match="flow_preset"):
         SlamConfig(flow_preset="slow")
+
+
+def _stop_with_a_passing_car(street):
+    """Drive, slow to a stop, stand while a car crosses 4 m ahead (a third of the image), drive on."""
+    speed = np.r_[np.full(10, 0.8), np.linspace(0.8, 0, 10), np.zeros(12), np.linspace(0, 0.8, 10)]
+    z = np.cumsum(speed)
+    seq = []
+    for i, zi in enumerate(z):
+        T = pose(0.3 * np.sin(0.1 * i), zi)
+        car = (-5 + 0.7 * (i - 18), z[20] + 4.0) if 18 <= i < 34 else None
+        rgb, depth = street.render(T, CAMERA, car=car)
+        seq.append(Frame(index=i, timestamp=i / 10, rgb=rgb, intrinsics=CAMERA, gt_depth=depth, gt_pose=T))
+    return seq
+
+
+@pytest.mark.parametrize(("prior", "bound"), [(ground_truth_prior, 0.05), (None, 0.25)], ids=["gt", "monocular"])
+def test_a_car_crossing_a_stopped_camera_does_not_move_it(street, prior, bound):
+    """The crossing car's matches are dropped by the BA's gate (measured largest position error 0.022 m with
+    the gt prior, 0.095 m monocular after scaling; without the gate 0.88 m and 1.45 m)."""
+    seq = _stop_with_a_passing_car(street)
+    result = _run(seq, prior=prior, config=SlamConfig())
+    est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
+    if prior is None:  # scale-free: scale by the end point
+        est[:, :3, 3] *= np.linalg.norm(gt[-1, :3, 3]) / np.linalg.norm(est[-1, :3, 3])
+    assert np.linalg.norm(est[:, :3, 3] - gt[:, :3, 3], axis=1).max() < bound

@@ -19,6 +19,7 @@ import torch
 from slam_prior.geometry import lie
 from slam_prior.geometry.projective import reproject
 from slam_prior.slam.pose_system import PoseSystem
+from slam_prior.slam.robust import robust_weights
 
 
 @dataclass
@@ -27,6 +28,8 @@ class BAOptions:
 
     iterations: int = 2
     huber_px: float = 2.0  # Huber threshold on the residual norm
+    gate_ratio: float = 4.0  # pixels beyond this × their edge's median residual (and gate_px) are dropped:
+    gate_px: float = 4.0  # moving objects (slam/robust.py); gate_ratio 0 turns it off
     lm: float = 1e-4  # Levenberg–Marquardt factor on the diagonals
     eta: float = 1e-3  # inverse-depth damping where no prior is valid
     min_disp: float = 1e-4  # inverse depth is kept above this
@@ -53,15 +56,14 @@ def _source_chunks(ii: torch.Tensor, size: int) -> list[torch.Tensor]:
     return chunks
 
 
-def _linearise(poses, disps, intr, ii, jj, target, weight, huber, dtype):
+def _linearise(poses, disps, intr, ii, jj, target, weight, opt: BAOptions, dtype):
     """Per-edge Jacobian products for one chunk of edges, computed in `dtype`, returned in float64."""
     poses, disps, intr, target, weight = (x.to(dtype) for x in (poses, disps, intr, target, weight))
     rep = reproject(poses, disps, intr, ii, jj, jacobians=True)
     E = len(ii)
     r = (target - rep.coords).reshape(E, -1, 2)
-    w = (weight * rep.valid[..., None]).reshape(E, -1, 2)
-    norm = r.norm(dim=-1, keepdim=True)
-    w = w * torch.where(norm > huber, huber / norm.clamp(min=1e-12), torch.ones_like(norm))
+    w = robust_weights(r, (weight * rep.valid[..., None]).reshape(E, -1, 2), opt.huber_px, opt.gate_ratio,
+                       opt.gate_px)
     r = torch.where(w > 0, r, torch.zeros_like(r))
     Jj = rep.Jj.reshape(E, -1, 2, 6)
     Jd = rep.Jd.reshape(E, -1, 2)
@@ -155,7 +157,7 @@ def dense_ba(
         cached = {}
         for n, idx in enumerate(chunks):
             ci, cj = ii[idx], jj[idx]
-            H, g, Ek, Ck, wk, c = _linearise(poses, disps, intr, ci, cj, target[idx], weight[idx], opt.huber_px,
+            H, g, Ek, Ck, wk, c = _linearise(poses, disps, intr, ci, cj, target[idx], weight[idx], opt,
                                              opt.linearise_dtype)
             cost += float(c)
             _scatter_blocks(S, (ci, cj), (ci, cj), H)
@@ -179,7 +181,7 @@ def dense_ba(
         for n, idx in enumerate(chunks):
             ci, cj = ii[idx], jj[idx]
             Ek = cached[n] if n in cached else _linearise(
-                poses, disps, intr, ci, cj, target[idx], weight[idx], opt.huber_px, opt.linearise_dtype)[2]
+                poses, disps, intr, ci, cj, target[idx], weight[idx], opt, opt.linearise_dtype)[2]
             back.index_add_(0, ci, torch.einsum("epa,ea->ep", Ek, torch.cat([dx[ci], dx[cj]], dim=-1)))
         dz = (wd - back) / C
         poses = lie.retract(poses, dx)

@@ -1,0 +1,24 @@
+"""Robust weights of reprojection residuals, shared by the dense BA and the motion-only pose fit."""
+
+from __future__ import annotations
+
+import torch
+
+
+def robust_weights(r: torch.Tensor, w: torch.Tensor, huber_px: float, gate_ratio: float,
+                   gate_px: float) -> torch.Tensor:
+    """Weights (E, P, 2) of residuals r (E, P, 2) (pixels, E edges of P pixels) after a gate and Huber.
+
+    The gate drops a pixel whose residual norm exceeds both `gate_px` and `gate_ratio` × the median norm of
+    its edge's weighted pixels: a moving object's matches agree among themselves but not with the static
+    scene the rest of the edge fits, so at the linearisation point they stand far out. A poor estimate (a
+    new keyframe's first guess) raises every residual of the edge and its median with them, so nothing is
+    dropped then. `gate_ratio` 0 turns the gate off. Huber then bounds the rest (threshold `huber_px`).
+    """
+    norm = r.norm(dim=-1, keepdim=True)
+    if gate_ratio > 0:
+        used = w.min(dim=-1, keepdim=True).values > 0
+        typical = torch.nanmedian(torch.where(used, norm, torch.nan).flatten(1), dim=1).values
+        limit = torch.clamp(gate_ratio * typical, min=gate_px)
+        w = torch.where(norm > limit[:, None, None], torch.zeros_like(w), w)  # NaN median: no pixel dropped
+    return w * torch.where(norm > huber_px, huber_px / norm.clamp(min=1e-12), torch.ones_like(norm))
