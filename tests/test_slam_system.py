@@ -99,15 +99,61 @@ def test_textureless_frames_are_skipped_and_still_get_poses(street):
 
 
 def test_a_jump_starts_a_new_segment_with_a_warning(street, caplog):
-    poses = drive(12)
+    poses = drive(14)
     poses[8:, 2, 3] += 240.0  # teleport 240 m down the street
     seq = frames(street, poses, camera=SMALL)
     with caplog.at_level(logging.WARNING, logger="slam_prior.slam.system"):
         result = _run(seq)
     assert any("tracking lost" in r.getMessage() for r in caplog.records)
-    assert result.segments.max() >= 1
-    assert 8 in set(result.keyframe_indices)
+    assert result.segments.max() == 1 and result.stats["tracking_lost"] == 1
+    # frames 8 and 9 match nothing and are skipped; the third unmatched frame starts the new segment
+    assert result.stats["unmatched_frames"] == 2
+    assert 10 in set(result.keyframe_indices) and not {8, 9} & set(result.keyframe_indices)
     assert np.isfinite(result.trajectory.poses).all()
+
+
+def test_a_glitched_frame_is_skipped_without_losing_tracking(street):
+    poses = drive(14)
+    seq = frames(street, poses, camera=SMALL)
+    noise = np.random.default_rng(0).integers(0, 256, seq[7].rgb.shape, dtype=np.uint8)  # a corrupt frame
+    seq[7] = Frame(index=7, timestamp=seq[7].timestamp, rgb=noise, intrinsics=SMALL, gt_depth=seq[7].gt_depth,
+                   gt_pose=poses[7])
+    result = _run(seq)
+    assert result.stats["tracking_lost"] == 0 and result.stats["unmatched_frames"] == 1
+    assert 7 not in set(result.keyframe_indices)
+    est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
+    # the skipped frame's pose is interpolated between its keyframes
+    assert np.linalg.norm(est[:, :3, 3] - gt[:, :3, 3], axis=1).max() < 0.6
+
+
+@pytest.mark.parametrize("relocalise", [4, 0])
+def test_a_frame_the_last_keyframe_cannot_match_relocalises_against_an_older_one(street, relocalise):
+    """The camera is suddenly set back 12 m and drives on: tried against the recent keyframes it is placed
+    from an older one (measured largest position error 1.58 m); without that the third unmatched frame
+    starts a new segment at the last pose, 10.5 m off."""
+    poses = drive(12)
+    poses[8:, 2, 3] -= 12.0
+    seq = frames(street, poses, camera=SMALL)
+    result = _run(seq, config=SlamConfig(height=96, keyframe_flow=2.0, relocalise_keyframes=relocalise))
+    est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
+    error = np.linalg.norm(est[:, :3, 3] - gt[:, :3, 3], axis=1).max()
+    if relocalise:
+        assert result.stats["relocalised"] >= 1 and result.stats["tracking_lost"] == 0
+        assert error < 2.5
+    else:
+        assert result.stats["tracking_lost"] == 1 and error > 5.0
+
+
+def test_an_exposure_drop_mid_drive_does_not_disturb_tracking(street):
+    """Every frame from the 10th at half the brightness (measured largest position error 0.013 m, 0.011 m
+    without the drop: DIS compares mean-normalised patches)."""
+    poses = drive(20)
+    seq = [Frame(index=f.index, timestamp=f.timestamp, rgb=(f.rgb // 2 if f.index >= 10 else f.rgb),
+                 intrinsics=f.intrinsics, gt_depth=f.gt_depth, gt_pose=f.gt_pose) for f in frames(street, poses)]
+    result = _run(seq, config=SlamConfig())
+    est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
+    assert result.stats["unmatched_frames"] == 0 and result.stats["tracking_lost"] == 0
+    assert np.linalg.norm(est[:, :3, 3] - gt[:, :3, 3], axis=1).max() < 0.03
 
 
 def test_invalid_prior_values_are_ignored(street):

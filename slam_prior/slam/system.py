@@ -48,7 +48,10 @@ class SlamConfig:
     keyframe_flow: float = 4.0  # mean flow against the last keyframe that makes a new keyframe
     min_texture: float = 2.0  # mean squared grey gradient below which a frame is skipped as textureless
     keyframe_matched: float = 0.25  # matched fraction below which the frame becomes a keyframe anyway
-    min_matched: float = 0.15  # matched fraction below which tracking is lost (a new segment starts)
+    min_matched: float = 0.15  # matched fraction below which a frame is unmatched
+    lost_after: int = 3  # consecutive unmatched frames (none of the recent keyframes matched) that start a new
+    # segment; fewer are skipped (a blurred or glitched frame) and take their pose from the filler
+    relocalise_keyframes: int = 4  # recent keyframes of the segment an unmatched frame is tried against
     prior_alpha: float = 0.5  # weight of the relative prior residual ((d − d_prior) / d_prior)²
     prior_confidence: bool = True  # scale the prior weight by the prediction's confidence when present
     run_global_ba: bool = True  # global BA at terminate()
@@ -170,8 +173,10 @@ class SlamSystem:
         self.records: list[FrameRecord] = []
         self.segment = 0
         self._start_seed: np.ndarray | None = None  # matches of the frame before, while a segment starts
+        self._unmatched = 0  # consecutive unmatched frames
         self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
-                      "waited_for_parallax": 0, "started_without_parallax": 0, "track_seconds": 0.0,
+                      "unmatched_frames": 0, "relocalised": 0, "waited_for_parallax": 0,
+                      "started_without_parallax": 0, "track_seconds": 0.0,
                       "track_cpu_seconds": 0.0}
 
     # ------------------------------------------------------------------ set-up
@@ -282,15 +287,32 @@ class SlamSystem:
                 # a poor guess warps the image the wrong way: try again from the keyframe's own pose
                 retry = self.motion.measure(self.buffer, last, features, self.buffer.poses[last].clone())
                 motion = retry if retry.matched > motion.matched else motion
-            if motion.matched < self.config.min_matched:
+            if motion.matched < self.config.min_matched and not starting:
+                last, motion = self._relocalise(last, features, motion)
+            if motion.matched >= self.config.min_matched:
+                self._unmatched = 0
+            elif self._unmatched + 1 < self.config.lost_after:
+                self._unmatched += 1
+                self.stats["unmatched_frames"] += 1
+                logger.info("frame %d: unmatched (%.0f%% of pixels); skipped, its pose comes from its neighbours",
+                            frame.index, 100 * motion.matched)
+                self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, False))
+                return
+            else:
+                self._unmatched = 0
                 self.stats["tracking_lost"] += 1
                 self.segment += 1
                 self._start_seed = None
                 logger.warning(
-                    "frame %d: tracking lost (%.0f%% of pixels matched); starting segment %d at the last pose",
-                    frame.index, 100 * motion.matched, self.segment,
+                    "frame %d: tracking lost (%.0f%% of pixels matched, %d frames in a row); starting segment %d "
+                    "at the last pose", frame.index, 100 * motion.matched, self.config.lost_after, self.segment,
                 )
                 k = self._add_keyframe(frame, features, self.buffer.poses[last].clone(), prior, alpha)
+                self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
+                return
+            if last != self.buffer.count - 1:  # relocalised against an older keyframe: far from the last one
+                k = self._add_keyframe(frame, features, motion.pose, prior, alpha)
+                self.frontend.add_keyframe(k)
                 self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
                 return
             if starting:
@@ -304,6 +326,24 @@ class SlamSystem:
                 self.frontend.add_keyframe(k)
                 last, is_keyframe = k, True
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, is_keyframe))
+
+    def _relocalise(self, last: int, features, motion: Motion) -> tuple[int, Motion]:
+        """(keyframe, motion) of the best match among the `relocalise_keyframes` keyframes of the segment before
+        `last`, each tried from its own pose, when it matches at least `keyframe_matched`; else (last,
+        motion)."""
+        b = self.buffer
+        best = (last, motion)
+        for k in range(last - 1, max(b.segment_start(last), last - self.config.relocalise_keyframes) - 1, -1):
+            tried = self.motion.measure(b, k, features, b.poses[k].clone())
+            if tried.matched > best[1].matched:
+                best = (k, tried)
+        # a stricter bar than for the last keyframe: chance matches of a corrupt frame reach ~18 %
+        if best[0] != last and best[1].matched >= self.config.keyframe_matched:
+            self.stats["relocalised"] += 1
+            logger.info("relocalised against keyframe %d (%.0f%% of pixels matched; the last keyframe %.0f%%)",
+                        best[0], 100 * best[1].matched, 100 * motion.matched)
+            return best
+        return last, motion
 
     def _starting(self, last: int) -> bool:
         """Whether keyframe `last` is the only one of a monocular segment (its second keyframe is yet to come)."""
