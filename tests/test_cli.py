@@ -54,3 +54,9 @@ def test_run_takes_ground_truth_poses_for_a_folder(tmp_path, capsys):
     assert "ground truth: gt_pose" in capsys.readouterr().out
     assert main(["run", str(folder), "--fx", "25", "--gt", str(tmp_path / "missing.txt")]) == 2
     assert "ground-truth file not found" in capsys.readouterr().err
+
+
+def test_gt_is_refused_for_sequences_with_their_own_ground_truth(tmp_path, capsys):
+    (tmp_path / "rgb.txt").write_text("0.0 rgb/0.png\n")
+    assert main(["run", str(tmp_path), "--gt", str(tmp_path / "poses.txt")]) == 2
+    assert "--gt is for image folders and videos" in capsys.readouterr().err

@@ -219,6 +219,15 @@ def test_image_folder_takes_kitti_poses_beside_the_images_or_by_option(tmp_path)
         open_dataset(folder, fx=5.0, ground_truth=other)
 
 
+def test_a_found_file_that_is_not_ground_truth_is_left_out_with_a_warning(tmp_path, caplog):
+    folder = _folder_of(tmp_path)
+    (folder / "poses.txt").write_text("1 2 3\n")  # someone else's file
+    ds = open_dataset(folder, fx=5.0)
+    assert ds[0].gt_pose is None and "read without ground truth" in caplog.text
+    with pytest.raises(SlamPriorError, match="rows of 3 numbers"):
+        open_dataset(folder, fx=5.0, ground_truth=folder / "poses.txt")  # asked for: an error
+
+
 def test_image_folder_pairs_a_tum_trajectory_by_timestamp(tmp_path):
     folder = _folder_of(tmp_path)
     (folder / "times.txt").write_text("10.00\n10.10\n10.20\n10.30\n")
@@ -229,10 +238,7 @@ def test_image_folder_pairs_a_tum_trajectory_by_timestamp(tmp_path):
     assert [None if f.gt_pose is None else f.gt_pose[0, 3] for f in ds] == [1.0, None, 2.0, None]
     (folder / "groundtruth.txt").write_text("50.0 1 0 0 0 0 0 1\n")
     with pytest.raises(SlamPriorError, match="no pose within 0.02 s"):
-        open_dataset(folder, fx=5.0)
-    (folder / "groundtruth.txt").write_text("1 2 3\n")
-    with pytest.raises(SlamPriorError, match="rows of 3 numbers"):
-        open_dataset(folder, fx=5.0)
+        open_dataset(folder, fx=5.0, ground_truth=folder / "groundtruth.txt")
 
 
 @pytest.mark.parametrize(

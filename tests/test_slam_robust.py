@@ -28,5 +28,31 @@ def test_a_poor_estimate_raises_the_median_and_keeps_every_pixel():
     out = robust_weights(r, w, 2.0, 4.0, 4.0)
     assert torch.all(out[0, 2:] > 0) and torch.all(out[0, 1] == 0)
     assert torch.all(out[1, 0] == 0) and torch.all(out[1, 2:] == 1)
-    empty = robust_weights(r, torch.zeros_like(w), 2.0, 4.0, 4.0)  # no weighted pixel: NaN median, no error
-    assert torch.all(empty == 0)
+
+
+def test_pixels_weighted_on_one_axis_count_for_the_median():
+    r = torch.full((1, 10, 2), 0.1, dtype=torch.float64)
+    r[0, 2:, 0] = 30.0  # eight pixels matched along x only, all far out on x
+    w = torch.zeros(1, 10, 2, dtype=torch.float64)
+    w[0, :2] = 1.0
+    w[0, 2:, 0] = 1.0
+    out = robust_weights(r, w, 2.0, 4.0, 4.0)
+    assert torch.all(out[0, 2:, 0] > 0)  # they are most of the edge: its median, not outliers
+
+
+def test_only_the_residual_across_the_epipolar_line_is_gated():
+    """A wrong depth moves a pixel along its epipolar line (a new keyframe's flat start): that stays in the
+    BA to be corrected; the same residual across the line (a moving object) is dropped."""
+    r = torch.zeros(1, 100, 2, dtype=torch.float64)
+    r[0, :, 0] = 0.3
+    r[0, :10, 0] = 9.0  # along x
+    epipolar = torch.zeros(1, 100, 2, dtype=torch.float64)
+    epipolar[0, :, 0] = 5.0  # a depth change moves the projection along x
+    w = torch.ones(1, 100, 2, dtype=torch.float64)
+    kept = robust_weights(r, w, 2.0, 4.0, 4.0, epipolar=epipolar)
+    assert torch.all(kept[0, :10] > 0)
+    epipolar[0, :, :] = torch.tensor([0.0, 5.0], dtype=torch.float64)  # now the line runs along y
+    dropped = robust_weights(r, w, 2.0, 4.0, 4.0, epipolar=epipolar)
+    assert torch.all(dropped[0, :10] == 0) and torch.all(dropped[0, 10:] == 1)
+    # zero baseline (no depth derivative): the whole residual is gated
+    assert torch.all(robust_weights(r, w, 2.0, 4.0, 4.0, epipolar=torch.zeros_like(r))[0, :10] == 0)

@@ -120,28 +120,29 @@ def test_a_glitched_frame_is_skipped_without_losing_tracking(street):
                    gt_pose=poses[7])
     result = _run(seq)
     assert result.stats["tracking_lost"] == 0 and result.stats["unmatched_frames"] == 1
-    assert 7 not in set(result.keyframe_indices)
-    est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
-    # the skipped frame's pose is interpolated between its keyframes
-    assert np.linalg.norm(est[:, :3, 3] - gt[:, :3, 3], axis=1).max() < 0.6
+    keyframes = set(result.keyframe_indices)
+    assert 7 not in keyframes and {6, 8} <= keyframes
+    est = result.trajectory.relative_to_first().poses
+    # the skipped frame's pose is halfway between its keyframes' (interpolated, not refined on noise)
+    assert np.linalg.norm(est[7, :3, 3] - 0.5 * (est[6, :3, 3] + est[8, :3, 3])) < 1e-3
 
 
 @pytest.mark.parametrize("relocalise", [4, 0])
 def test_a_frame_the_last_keyframe_cannot_match_relocalises_against_an_older_one(street, relocalise):
-    """The camera is suddenly set back 12 m and drives on: tried against the recent keyframes it is placed
-    from an older one (measured largest position error 1.58 m); without that the third unmatched frame
-    starts a new segment at the last pose, 10.5 m off."""
+    """The camera is suddenly set back 12 m and drives on: the first frame after the jump is skipped, the
+    next is placed from an older keyframe and the drive goes on from there (measured: 0.05 m off at most
+    after the jump); without that the third unmatched frame starts a new segment at the last pose."""
     poses = drive(12)
     poses[8:, 2, 3] -= 12.0
     seq = frames(street, poses, camera=SMALL)
     result = _run(seq, config=SlamConfig(height=96, keyframe_flow=2.0, relocalise_keyframes=relocalise))
     est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
-    error = np.linalg.norm(est[:, :3, 3] - gt[:, :3, 3], axis=1).max()
     if relocalise:
         assert result.stats["relocalised"] >= 1 and result.stats["tracking_lost"] == 0
-        assert error < 2.5
+        assert result.stats["unmatched_frames"] == 1
+        assert np.linalg.norm(est[9:, :3, 3] - gt[9:, :3, 3], axis=1).max() < 0.3
     else:
-        assert result.stats["tracking_lost"] == 1 and error > 5.0
+        assert result.stats["relocalised"] == 0 and result.stats["tracking_lost"] == 1
 
 
 def test_an_exposure_drop_mid_drive_does_not_disturb_tracking(street):

@@ -8,12 +8,13 @@ from slam_scene import CAMERA, Street, frames, pose
 
 from slam_prior.camera import pixel_coordinates
 from slam_prior.slam import SlamConfig, SlamSystem
+from slam_prior.slam.motion_filter import Motion, chained_seed
 from slam_prior.slam.two_view import TwoViewOptions, fit_two_view, sampson_distance
 
 BA_CAMERA = CAMERA.resize(80, 24)  # the BA grid of a 640×192 working image
 
 
-def _scene(rotation_deg, translation, seed=0):
+def _scene(rotation_deg, translation, seed=0, noise_px=0.01):
     """Matches (h, w, 2) of the BA grid under x1 = R x0 + t, for depths 4–40 m, with full weights."""
     rng = np.random.default_rng(seed)
     h, w = BA_CAMERA.height, BA_CAMERA.width
@@ -21,7 +22,7 @@ def _scene(rotation_deg, translation, seed=0):
     R = Rotation.from_rotvec(np.radians(rotation_deg)).as_matrix()
     points = BA_CAMERA.unproject(pixel_coordinates(h, w).reshape(-1, 2), depth.reshape(-1)) @ R.T + translation
     uv, _ = BA_CAMERA.project(points)
-    uv += rng.normal(0.0, 0.01, uv.shape)  # matcher noise, well below the inlier distance
+    uv += rng.normal(0.0, noise_px, uv.shape)  # matcher noise, below the inlier distance
     return uv.reshape(h, w, 2).astype(np.float32), np.ones((h, w, 2), np.float32), depth, R
 
 
@@ -44,10 +45,11 @@ def test_exact_matches_give_the_pose_and_the_depth_up_to_scale():
 
 
 def test_rotation_in_place_has_no_parallax_and_is_not_accepted():
-    target, weight, _, _ = _scene([0.0, 4.0, 0.0], np.zeros(3))
+    target, weight, _, _ = _scene([0.0, 4.0, 0.0], np.zeros(3), noise_px=0.1)
     fit = fit_two_view(target, weight, BA_CAMERA, 1.0, TwoViewOptions())
-    assert fit.parallax < 0.05
-    assert not fit.accepted(TwoViewOptions())
+    assert fit.pose is not None  # the essential matrix is found; what it lacks is parallax
+    assert fit.parallax < 0.25  # measured 0.14 with 0.1 px of noise; half the 0.5 px threshold
+    assert not fit.accepted(TwoViewOptions()) and not fit.accepted(TwoViewOptions(), parallax_share=0.5)
 
 
 def test_matches_the_motion_does_not_explain_fail_the_inlier_check():
@@ -97,3 +99,33 @@ def test_monocular_start_waits_for_parallax_through_a_rotation_in_place():
     assert turned == pytest.approx(6.0, abs=0.1)
     # no jump at the start: the turn happens in place
     assert np.linalg.norm(est[:6, :3, 3], axis=1).max() < 0.01 * np.linalg.norm(travelled)
+
+
+def test_a_start_that_must_go_on_without_parallax_keeps_the_flat_depth():
+    """Turning in place until the first keyframe's view is lost: the second keyframe comes from the
+    motion-only fit and the first keyframe keeps its flat start instead of triangulated noise."""
+    street = Street(0)
+    seq = frames(street, np.stack([pose(0.0, 5.0, yaw=np.radians(2.5 * i)) for i in range(16)]))
+    system = SlamSystem(SlamConfig())
+    system.track(seq[0])
+    system.frontend.add_keyframe = lambda k: None  # look at the start itself, before any BA
+    for f in seq[1:]:
+        system.track(f)
+        if system.buffer.count > 1:
+            break
+    assert system.stats["started_without_parallax"] == 1
+    assert system.buffer.count == 2
+    first = system.buffer.disps[0]
+    assert float(first.max() - first.min()) == 0.0
+
+
+def test_chained_seed_carries_the_matches_and_the_median_flow_elsewhere():
+    grid = pixel_coordinates(4, 5, np.float32)
+    target = grid + np.float32([2.0, -1.0])
+    target[0, 0, 0] += 5.0
+    weight = np.ones((4, 5, 2), np.float32)
+    weight[3, 4] = 0.0  # unmatched
+    motion = Motion(0.0, 0.9, None, target, weight)
+    seed = chained_seed(motion)
+    assert np.allclose(seed[0, 0], grid[0, 0] + [7.0, -1.0]) and np.allclose(seed[1, 2], target[1, 2])
+    assert np.allclose(seed[3, 4], grid[3, 4] + [2.0, -1.0])  # the median flow

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from slam_prior.datasets import KINDS, FrameSequence, open_dataset
+from slam_prior.datasets import ALIASES, KINDS, FrameSequence, detect_kind, open_dataset
+from slam_prior.errors import SlamPriorError
 
 DATASET_SETTINGS = ("path", "dataset", "sequence", "start", "end", "stride", "fx", "fy", "cx", "cy", "dist", "camera",
                     "gt")
@@ -30,9 +31,9 @@ def add_dataset_arguments(parser: argparse.ArgumentParser, path_optional: bool =
                             "on load (also the key 'dist' of intrinsics.yaml)")
     group.add_argument("--camera", help="KITTI camera 2|3 (default 2) or TUM camera fr1|fr2|fr3 (default: by name)")
     group.add_argument("--gt", metavar="POSES",
-                       help="ground-truth poses of an image folder or video: a KITTI pose file (one row per frame, "
-                            "e.g. made from KITTI raw OXTS) or a TUM file paired by timestamp (a folder's poses.txt "
-                            "or groundtruth.txt is found by itself)")
+                       help="ground-truth camera poses of an image folder or video: a KITTI pose file (one row per "
+                            "frame) or a TUM file paired by timestamp (a folder's poses.txt or groundtruth.txt is "
+                            "found by itself)")
 
 
 def distortion(text: str) -> tuple[float, ...]:
@@ -58,6 +59,11 @@ def dataset_settings(args: argparse.Namespace) -> dict:
 
 def open_dataset_from_args(args: argparse.Namespace) -> FrameSequence:
     settings = dataset_settings(args)
+    kind = settings["dataset"]
+    kind = detect_kind(Path(args.path)) if kind == "auto" and Path(args.path).exists() else ALIASES.get(kind, kind)
+    if settings["gt"] is not None and kind in ("kitti_odometry", "tum_rgbd"):
+        raise SlamPriorError(f"--gt is for image folders and videos; the {kind} sequence {args.path} reads its own "
+                             "ground truth (KITTI poses/XX.txt, TUM groundtruth.txt)")
     options = {name: settings[name] for name in ("sequence", "fx", "fy", "cx", "cy", "camera")}
     return open_dataset(args.path, kind=settings["dataset"], stride=settings["stride"], start=settings["start"],
                         end=settings["end"], dist=args.dist, ground_truth=settings["gt"], **options)

@@ -1,7 +1,8 @@
 """Ground-truth poses for image folders and videos, from a trajectory file the user has: a KITTI pose file
-(12 numbers a row, one row per frame, camera-to-first-camera — e.g. the poses the KITTI raw devkit makes from
-the OXTS records) or a TUM file (`t x y z qx qy qz qw`, paired with the frames by nearest timestamp within
-`max_dt` seconds, as the TUM tools do). A folder's `poses.txt` or `groundtruth.txt` is picked up by itself.
+(12 numbers a row, one row per frame) or a TUM file (`t x y z qx qy qz qw`, paired with the frames by nearest
+timestamp within `max_dt` seconds, as the TUM tools do). Either holds *camera* poses T_wc: the OXTS poses of
+a KITTI raw drive are of the IMU and become the camera's as T_w_imu · T_imu_cam (the drive's calibration).
+A folder's `poses.txt` or `groundtruth.txt` is picked up by itself.
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ def frame_poses(path: str | Path, timestamps: np.ndarray, max_dt: float = 0.02) 
         trajectory = read_tum(path)
         index = associate(np.asarray(timestamps, np.float64), trajectory.timestamps, max_dt)
         if not (index >= 0).any():
-            raise SlamPriorError(f"{path}: no pose within {max_dt} s of any frame time; are the frame times "
-                                 "(times.txt beside the images) on the same clock?")
+            raise SlamPriorError(f"{path}: no pose within {max_dt} s of any frame time; are the frame times on "
+                                 "the same clock (an image folder's times.txt; a video's frames are at index / fps "
+                                 "from 0)?")
         return [trajectory.poses[i].copy() if i >= 0 else None for i in index]
     raise SlamPriorError(f"{path}: rows of {n} numbers; expected 12 (KITTI pose file) or 8 (TUM: t x y z qx qy qz qw)")

@@ -6,6 +6,7 @@ from `ground_truth` (a KITTI or TUM file) or a `poses.txt` / `groundtruth.txt` b
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,8 @@ from slam_prior.errors import SlamPriorError
 from slam_prior.io.images import read_rgb
 from slam_prior.io.trajectory import read_timestamps
 from slam_prior.types import Frame
+
+logger = logging.getLogger(__name__)
 
 
 class ImageFolder(FrameSequence):
@@ -39,9 +42,14 @@ class ImageFolder(FrameSequence):
             if not fps > 0:
                 raise SlamPriorError(f"fps must be positive, got {fps}")
             self.timestamps = np.arange(len(self.images)) / float(fps)
-        ground_truth = ground_truth if ground_truth is not None else find_in_folder(path)
-        self.gt_poses = [None] * len(self.images) if ground_truth is None else frame_poses(ground_truth,
-                                                                                           self.timestamps)
+        self.gt_poses = [None] * len(self.images)
+        if ground_truth is not None:
+            self.gt_poses = frame_poses(ground_truth, self.timestamps)
+        elif (found := find_in_folder(path)) is not None:
+            try:
+                self.gt_poses = frame_poses(found, self.timestamps)
+            except SlamPriorError as exc:  # a file of another kind beside the images: not the user's request
+                logger.warning("%s; the folder is read without ground truth (pass --gt to use a file)", exc)
 
     def __len__(self) -> int:
         return len(self.images)

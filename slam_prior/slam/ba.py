@@ -63,7 +63,7 @@ def _linearise(poses, disps, intr, ii, jj, target, weight, opt: BAOptions, dtype
     E = len(ii)
     r = (target - rep.coords).reshape(E, -1, 2)
     w = robust_weights(r, (weight * rep.valid[..., None]).reshape(E, -1, 2), opt.huber_px, opt.gate_ratio,
-                       opt.gate_px)
+                       opt.gate_px, epipolar=rep.Jd.reshape(E, -1, 2))
     r = torch.where(w > 0, r, torch.zeros_like(r))
     Jj = rep.Jj.reshape(E, -1, 2, 6)
     Jd = rep.Jd.reshape(E, -1, 2)

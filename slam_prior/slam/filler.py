@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import torch
 
 from slam_prior.geometry import lie
+from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.correspondence import CorrespondenceSource
 from slam_prior.slam.keyframes import KeyframeBuffer
 from slam_prior.slam.motion_filter import match_keyframe, matched_pixels
@@ -31,6 +32,7 @@ class FrameRecord:
     features: object
     anchor: int  # buffer index of the keyframe it was tracked against (itself for keyframes)
     is_keyframe: bool
+    matched: bool = True  # False: no keyframe matched it (skipped): its pose is interpolated, not refined
 
 
 def interpolate(T0: torch.Tensor, T1: torch.Tensor, s: float, se3=lie) -> torch.Tensor:
@@ -47,8 +49,10 @@ def fill(
     intrinsics: torch.Tensor,
     refine: bool = True,
     se3=lie,
+    robust: BAOptions | None = None,
 ) -> torch.Tensor:
-    """(F, 7) world-to-camera poses, one per record; `se3` is the Lie group library (slam/se3_library.py)."""
+    """(F, 7) world-to-camera poses, one per record; `se3` is the Lie group library (slam/se3_library.py),
+    `robust` the Huber and gate settings of the refinement (the BA's)."""
     out = torch.zeros(len(records), 7, dtype=torch.float64)
     next_key: list[int | None] = [None] * len(records)
     upcoming = None
@@ -67,18 +71,18 @@ def fill(
             t0, t1 = buffer.timestamp[k], buffer.timestamp[later]
             s = (rec.timestamp - t0) / (t1 - t0) if t1 > t0 else 0.0
             pose = interpolate(buffer.poses[k], buffer.poses[later], min(max(s, 0.0), 1.0), se3)
-        if refine:
-            pose = _refined(buffer, k, rec, pose, source, intrinsics)
+        if refine and rec.matched:
+            pose = _refined(buffer, k, rec, pose, source, intrinsics, robust)
         out[n] = pose
     return out
 
 
-def _refined(buffer, k, rec, pose, source, intrinsics) -> torch.Tensor:
+def _refined(buffer, k, rec, pose, source, intrinsics, robust) -> torch.Tensor:
     target, weight = match_keyframe(buffer, k, pose, rec.features, source, intrinsics)
     if float(matched_pixels(weight).mean()) < MIN_MATCHED:
         return pose
     refined = refine_pose(buffer.poses[k], buffer.disps[k], intrinsics, pose,
-                          torch.from_numpy(target).double(), torch.from_numpy(weight).double())
+                          torch.from_numpy(target).double(), torch.from_numpy(weight).double(), robust=robust)
     if not torch.isfinite(refined).all():
         logger.warning("frame %d: motion-only refinement failed; using the interpolated pose", rec.index)
         return pose

@@ -54,7 +54,7 @@ class Frontend:
                                      o.proximity_max_pairs, o.suppression, existing)
         g.add(pairs)
         lo = max(start + 1, k - o.window + 1)
-        # a monocular segment's first pair starts from flat depth: give its two-view BA time to converge
+        # a monocular segment's first pair starts from the two-view depth (or flat): give its BA time to converge
         first = o.init_iterations if k == start + 1 and not bool((b.alpha[start:k + 1] > 0).any()) else 0
         run_window_ba(g, lo, k, self.ba, o.iterations[0] + first, o.temporal_radius)
         g.refresh((g.active.ii == k) | (g.active.jj == k), o.refresh_px)

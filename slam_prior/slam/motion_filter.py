@@ -9,6 +9,7 @@ import torch
 
 from slam_prior.camera import pixel_coordinates
 from slam_prior.geometry.projective import induced_flow, reproject
+from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.correspondence import CorrespondenceSource
 from slam_prior.slam.keyframes import KeyframeBuffer
 from slam_prior.slam.pose_only import refine_pose
@@ -63,9 +64,10 @@ class MotionFilter:
     """DROID-SLAM's filter: mean flow against the last keyframe, from the matches and from a motion-only
     fit to them."""
 
-    def __init__(self, source: CorrespondenceSource, intrinsics: torch.Tensor):
+    def __init__(self, source: CorrespondenceSource, intrinsics: torch.Tensor, robust: BAOptions | None = None):
         self.source = source
         self.intrinsics = intrinsics
+        self.robust = robust  # Huber and gate of the motion-only fit (the BA's)
 
     def measure(self, buffer: KeyframeBuffer, k: int, features, pose_guess: torch.Tensor,
                 seed: np.ndarray | None = None) -> Motion:
@@ -74,7 +76,7 @@ class MotionFilter:
         target, weight = match_keyframe(buffer, k, pose_guess, features, self.source, self.intrinsics, seed)
         matched = float(matched_pixels(weight).mean())
         pose = refine_pose(buffer.poses[k], buffer.disps[k], self.intrinsics, pose_guess,
-                           torch.from_numpy(target).double(), torch.from_numpy(weight).double())
+                           torch.from_numpy(target).double(), torch.from_numpy(weight).double(), robust=self.robust)
         if not torch.isfinite(pose).all():
             pose = pose_guess
         flow, valid = induced_flow(torch.stack([buffer.poses[k], pose]), buffer.disps[k:k + 1].expand(2, -1, -1),

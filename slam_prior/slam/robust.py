@@ -5,20 +5,30 @@ from __future__ import annotations
 import torch
 
 
-def robust_weights(r: torch.Tensor, w: torch.Tensor, huber_px: float, gate_ratio: float,
-                   gate_px: float) -> torch.Tensor:
+def robust_weights(r: torch.Tensor, w: torch.Tensor, huber_px: float, gate_ratio: float, gate_px: float,
+                   epipolar: torch.Tensor | None = None) -> torch.Tensor:
     """Weights (E, P, 2) of residuals r (E, P, 2) (pixels, E edges of P pixels) after a gate and Huber.
 
-    The gate drops a pixel whose residual norm exceeds both `gate_px` and `gate_ratio` × the median norm of
+    The gate drops a pixel whose gated residual exceeds both `gate_px` and `gate_ratio` × the median over
     its edge's weighted pixels: a moving object's matches agree among themselves but not with the static
     scene the rest of the edge fits, so at the linearisation point they stand far out. A poor estimate (a
     new keyframe's first guess) raises every residual of the edge and its median with them, so nothing is
-    dropped then. `gate_ratio` 0 turns the gate off. Huber then bounds the rest (threshold `huber_px`).
+    dropped then. Where the pixel's depth is being estimated, `epipolar` (E, P, 2) gives the direction in
+    which a depth change moves its projection (d coords / d inverse depth): only the residual across it
+    is gated, since a wrong depth — a new keyframe's flat start, a biased prior — errs along it and must stay
+    in the BA to be corrected. `gate_ratio` 0 turns the gate off. Huber then bounds the residual norm
+    (threshold `huber_px`).
     """
     norm = r.norm(dim=-1, keepdim=True)
     if gate_ratio > 0:
-        used = w.min(dim=-1, keepdim=True).values > 0
-        typical = torch.nanmedian(torch.where(used, norm, torch.nan).flatten(1), dim=1).values
+        gated = norm
+        if epipolar is not None:
+            length = epipolar.norm(dim=-1, keepdim=True)
+            along = torch.where(length > 1e-9, epipolar / length.clamp(min=1e-12), torch.zeros_like(epipolar))
+            across = r - (r * along).sum(dim=-1, keepdim=True) * along  # zero baseline: the whole residual
+            gated = across.norm(dim=-1, keepdim=True)
+        used = w.max(dim=-1, keepdim=True).values > 0
+        typical = torch.nanmedian(torch.where(used, gated, torch.nan).flatten(1), dim=1).values
         limit = torch.clamp(gate_ratio * typical, min=gate_px)
-        w = torch.where(norm > limit[:, None, None], torch.zeros_like(w), w)  # NaN median: no pixel dropped
+        w = torch.where(gated > limit[:, None, None], torch.zeros_like(w), w)  # NaN median: no pixel dropped
     return w * torch.where(norm > huber_px, huber_px / norm.clamp(min=1e-12), torch.ones_like(norm))

@@ -76,6 +76,8 @@ class SlamConfig:
             raise SlamPriorError(f"flow_stride {self.flow_stride} must divide ba_stride {self.ba_stride}")
         if self.height % self.ba_stride:
             raise SlamPriorError(f"height {self.height} must be a multiple of ba_stride {self.ba_stride}")
+        if self.lost_after < 1:
+            raise SlamPriorError(f"lost_after {self.lost_after}: at least 1 unmatched frame must end a segment")
 
 
 class KeyframeDepths(Sequence):
@@ -174,6 +176,7 @@ class SlamSystem:
         self.segment = 0
         self._start_seed: np.ndarray | None = None  # matches of the frame before, while a segment starts
         self._unmatched = 0  # consecutive unmatched frames
+        self._no_velocity: set[int] = set()  # keyframes placed by relocalisation
         self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
                       "unmatched_frames": 0, "relocalised": 0, "waited_for_parallax": 0,
                       "started_without_parallax": 0, "track_seconds": 0.0,
@@ -190,7 +193,7 @@ class SlamSystem:
         self.buffer = KeyframeBuffer(self.ba_camera.height, self.ba_camera.width)
         self.graph = FactorGraph(self.buffer, self.source, self.intrinsics)
         self.frontend = Frontend(self.graph, c.frontend, c.ba)
-        self.motion = MotionFilter(self.source, self.intrinsics)
+        self.motion = MotionFilter(self.source, self.intrinsics, c.ba)
 
     def _working_image(self, frame: Frame) -> np.ndarray:
         if self.input_camera is None:
@@ -243,7 +246,7 @@ class SlamSystem:
         """Constant-velocity guess of the new frame's pose from the last two keyframes of the segment."""
         b = self.buffer
         k = b.count - 1
-        if k == 0 or b.segment[k - 1] != b.segment[k]:
+        if k == 0 or b.segment[k - 1] != b.segment[k] or k in self._no_velocity:
             return b.poses[k].clone()
         dt = b.timestamp[k] - b.timestamp[k - 1]
         ratio = (timestamp - b.timestamp[k]) / dt if dt > 0 else 1.0
@@ -296,7 +299,7 @@ class SlamSystem:
                 self.stats["unmatched_frames"] += 1
                 logger.info("frame %d: unmatched (%.0f%% of pixels); skipped, its pose comes from its neighbours",
                             frame.index, 100 * motion.matched)
-                self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, False))
+                self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, False, matched=False))
                 return
             else:
                 self._unmatched = 0
@@ -312,6 +315,9 @@ class SlamSystem:
                 return
             if last != self.buffer.count - 1:  # relocalised against an older keyframe: far from the last one
                 k = self._add_keyframe(frame, features, motion.pose, prior, alpha)
+                self._no_velocity.add(k)  # the step from the last keyframe is no motion to extrapolate
+                # no extra edge to the keyframe it matched: one tried on the test street's 12 m set-back
+                # placed the following frames 3.5 m off instead of 0.05 m; proximity edges find it when close
                 self.frontend.add_keyframe(k)
                 self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
                 return
@@ -353,13 +359,16 @@ class SlamSystem:
         """World-to-camera pose of the second keyframe of a monocular segment, or None to wait: the frame
         becomes it once the pair has the parallax and inliers of `two_view`, with the two-view pose, and the
         first keyframe takes its triangulated inverse depth. Meanwhile every frame is matched to the first
-        keyframe from the previous frame's matches. A pair about to lose its matches (rotation in place)
-        starts anyway, from the two-view fit if there is one, else from the motion-only fit."""
+        keyframe from the previous frame's matches. A pair about to lose its matches starts anyway: from the
+        two-view fit if it has half the parallax, else (rotation in place) from the motion-only fit and
+        the flat depth."""
         b, options = self.buffer, self.config.two_view
         fit = fit_two_view(motion.target, motion.weight, self.ba_camera, float(1.0 / b.disps[last].median()),
                            options)
         leaving = motion.matched < self.config.keyframe_matched
         wanted = leaving or motion.mean_flow > self.config.keyframe_flow  # the rule of every other keyframe
+        # a pair about to lose its view takes the fit with half the parallax; below that (rotation in place)
+        # the triangulated depth is noise and the flat start is kept
         if not (wanted and fit.accepted(options)) and not leaving:
             if wanted:
                 self.stats["waited_for_parallax"] += 1
@@ -373,8 +382,8 @@ class SlamSystem:
             logger.warning("frame %d: segment %d starts with little two-view parallax (%.2f BA px, %.0f%% "
                            "inliers); its first depths are weakly determined", index, self.segment, fit.parallax,
                            100 * fit.inlier_fraction)
-        if fit.pose is None:
-            return motion.pose
+            if not fit.accepted(options, parallax_share=0.5):
+                return motion.pose
         b.disps[last] = torch.from_numpy(fit.inverse_depth)
         return lie.from_matrix(torch.from_numpy(fit.pose) @ lie.matrix(b.poses[last]))
 
@@ -394,7 +403,8 @@ class SlamSystem:
         start = time.perf_counter()
         if self.config.run_global_ba:
             global_ba(self.graph, self.config.global_ba, self.config.ba)
-        poses_cw = fill(self.records, self.buffer, self.source, self.intrinsics, self.config.refine_filled, self.se3)
+        poses_cw = fill(self.records, self.buffer, self.source, self.intrinsics, self.config.refine_filled, self.se3,
+                        self.config.ba)
         self.stats["terminate_seconds"] = time.perf_counter() - start
         self.stats["keyframe_seconds"] = self.frontend.seconds
         self.stats["keyframe_cpu_seconds"] = self.frontend.cpu_seconds

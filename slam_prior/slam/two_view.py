@@ -41,8 +41,9 @@ class TwoViewFit:
     pose: np.ndarray | None = None
     inverse_depth: np.ndarray | None = None  # (h, w) of the keyframe; untriangulated pixels get the median
 
-    def accepted(self, options: TwoViewOptions) -> bool:
-        return (self.pose is not None and self.parallax >= options.min_parallax
+    def accepted(self, options: TwoViewOptions, parallax_share: float = 1.0) -> bool:
+        """Whether the pair has the inliers and `parallax_share` × the parallax `options` ask for."""
+        return (self.pose is not None and self.parallax >= parallax_share * options.min_parallax
                 and self.inlier_fraction >= options.min_inliers)
 
 
