@@ -38,8 +38,9 @@ class Video(FrameSequence):
         height, width = first.shape[:2]
         options = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "dist": dist}
         self.intrinsics = resolve_intrinsics(options, path.parent, width, height)
-        times = [self._timestamp(i) for i in range(self._frame_count)]
-        self.gt_poses = [None] * self._frame_count if ground_truth is None else frame_poses(ground_truth, times)
+        self.gt_poses = [None] * self._frame_count
+        if ground_truth is not None:
+            self.gt_poses = frame_poses(ground_truth, np.array([self._timestamp(i) for i in range(len(self))]))
 
     def _open(self) -> cv2.VideoCapture:
         capture = cv2.VideoCapture(str(self.path))
