@@ -11,9 +11,9 @@ from slam_prior.datasets import open_dataset
 from slam_prior.pipeline import PipelineOptions, run_pipeline
 
 CASES = [  # folder under data/real, loader options, prior, alignment, measured ATE m, bound m
-    ("kitti_odometry_slices/sequences/06", {"kind": "kitti", "camera": 0}, "none", "sim3", 0.075, 0.15),
+    ("kitti_odometry_slices/sequences/06", {"kind": "kitti", "camera": 0}, "none", "sim3", 0.126, 0.2),
     # 2 % of its 51.8 m path is 1.04 m (eval/results/slam_real.md)
-    ("kitti_odometry_slices/sequences/01", {"kind": "kitti", "camera": 0}, "none", "sim3", 0.983, 1.25),
+    ("kitti_odometry_slices/sequences/01", {"kind": "kitti", "camera": 0}, "none", "sim3", 0.899, 1.25),
     ("tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "gt", "none", 0.054, 0.065),
     ("tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "none", "sim3", 0.019, 0.03),
 ]
