@@ -292,27 +292,10 @@ class SlamSystem:
                 motion = retry if retry.matched > motion.matched else motion
             if motion.matched < self.config.min_matched and not starting:
                 last, motion = self._relocalise(last, features, motion)
-            if motion.matched >= self.config.min_matched:
-                self._unmatched = 0
-            elif self._unmatched + 1 < self.config.lost_after:
-                self._unmatched += 1
-                self.stats["unmatched_frames"] += 1
-                logger.info("frame %d: unmatched (%.0f%% of pixels); skipped, its pose comes from its neighbours",
-                            frame.index, 100 * motion.matched)
-                self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, False, matched=False))
+            if motion.matched < self.config.min_matched:
+                self._unmatched_frame(frame, features, last, motion, prior, alpha)
                 return
-            else:
-                self._unmatched = 0
-                self.stats["tracking_lost"] += 1
-                self.segment += 1
-                self._start_seed = None
-                logger.warning(
-                    "frame %d: tracking lost (%.0f%% of pixels matched, %d frames in a row); starting segment %d "
-                    "at the last pose", frame.index, 100 * motion.matched, self.config.lost_after, self.segment,
-                )
-                k = self._add_keyframe(frame, features, self.buffer.poses[last].clone(), prior, alpha)
-                self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
-                return
+            self._unmatched = 0
             if last != self.buffer.count - 1:  # relocalised against an older keyframe: far from the last one
                 k = self._add_keyframe(frame, features, motion.pose, prior, alpha)
                 self._no_velocity.add(k)  # the step from the last keyframe is no motion to extrapolate
@@ -332,6 +315,27 @@ class SlamSystem:
                 self.frontend.add_keyframe(k)
                 last, is_keyframe = k, True
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, is_keyframe))
+
+    def _unmatched_frame(self, frame: Frame, features, last: int, motion: Motion, prior, alpha) -> None:
+        """Record a frame no keyframe matched: skipped (its pose comes from the filler), or, as the
+        `lost_after`-th in a row, the first keyframe of a new segment at the last pose."""
+        if self._unmatched + 1 < self.config.lost_after:
+            self._unmatched += 1
+            self.stats["unmatched_frames"] += 1
+            logger.info("frame %d: unmatched (%.0f%% of pixels); skipped, its pose comes from its neighbours",
+                        frame.index, 100 * motion.matched)
+            self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, False, matched=False))
+            return
+        self._unmatched = 0
+        self.stats["tracking_lost"] += 1
+        self.segment += 1
+        self._start_seed = None
+        logger.warning(
+            "frame %d: tracking lost (%.0f%% of pixels matched, %d frames in a row); starting segment %d at the "
+            "last pose", frame.index, 100 * motion.matched, self.config.lost_after, self.segment,
+        )
+        k = self._add_keyframe(frame, features, self.buffer.poses[last].clone(), prior, alpha)
+        self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
 
     def _relocalise(self, last: int, features, motion: Motion) -> tuple[int, Motion]:
         """(keyframe, motion) of the best match among the `relocalise_keyframes` keyframes of the segment before
