@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from slam_prior.datasets import ALIASES, KINDS, FrameSequence, detect_kind, open_dataset
+from slam_prior.datasets import KINDS, FrameSequence, open_dataset, resolve_kind
 from slam_prior.errors import SlamPriorError
 
 DATASET_SETTINGS = ("path", "dataset", "sequence", "start", "end", "stride", "fx", "fy", "cx", "cy", "dist", "camera",
@@ -59,11 +59,10 @@ def dataset_settings(args: argparse.Namespace) -> dict:
 
 def open_dataset_from_args(args: argparse.Namespace) -> FrameSequence:
     settings = dataset_settings(args)
-    kind = settings["dataset"]
-    kind = detect_kind(Path(args.path)) if kind == "auto" and Path(args.path).exists() else ALIASES.get(kind, kind)
+    kind = resolve_kind(Path(args.path), settings["dataset"])
     if settings["gt"] is not None and kind in ("kitti_odometry", "tum_rgbd"):
         raise SlamPriorError(f"--gt is for image folders and videos; the {kind} sequence {args.path} reads its own "
                              "ground truth (KITTI poses/XX.txt, TUM groundtruth.txt)")
     options = {name: settings[name] for name in ("sequence", "fx", "fy", "cx", "cy", "camera")}
-    return open_dataset(args.path, kind=settings["dataset"], stride=settings["stride"], start=settings["start"],
+    return open_dataset(args.path, kind=kind, stride=settings["stride"], start=settings["start"],
                         end=settings["end"], dist=args.dist, ground_truth=settings["gt"], **options)

@@ -45,6 +45,16 @@ def detect_kind(path: Path) -> str:
     )
 
 
+def resolve_kind(path: Path, kind: str = "auto") -> str:
+    """The loader name (a key of LOADERS) for `path` and a `kind` that may be "auto" or an alias."""
+    if not path.exists():
+        raise SlamPriorError(f"{path}: no such file or folder; check the path")
+    name = detect_kind(path) if kind == "auto" else ALIASES.get(kind, kind)
+    if name not in LOADERS:
+        raise SlamPriorError(f"unknown dataset kind {kind!r}; choose one of auto, {', '.join(KINDS)}")
+    return name
+
+
 def open_dataset(path: str | Path, kind: str = "auto", stride: int = 1, start: int = 0, end: int | None = None,
                  **opts) -> FrameSequence:
     """Open the sequence at `path` with loader `kind` (or auto-detect) and keep frames start:end:stride.
@@ -53,11 +63,7 @@ def open_dataset(path: str | Path, kind: str = "auto", stride: int = 1, start: i
     videos, camera="fr1" for TUM); options given as None are dropped.
     """
     path = Path(path)
-    if not path.exists():
-        raise SlamPriorError(f"{path}: no such file or folder; check the path")
-    name = detect_kind(path) if kind == "auto" else ALIASES.get(kind, kind)
-    if name not in LOADERS:
-        raise SlamPriorError(f"unknown dataset kind {kind!r}; choose one of auto, {', '.join(KINDS)}")
+    name = resolve_kind(path, kind)
     loader = LOADERS[name]
     options = {k: v for k, v in opts.items() if v is not None}
     accepted = inspect.signature(loader.__init__).parameters
@@ -71,4 +77,4 @@ def open_dataset(path: str | Path, kind: str = "auto", stride: int = 1, start: i
     return SequenceView(dataset, start=start, end=end, stride=stride)
 
 
-__all__ = ["open_dataset", "detect_kind", "LOADERS", "ALIASES", "KINDS", "FrameSequence"]
+__all__ = ["open_dataset", "detect_kind", "resolve_kind", "LOADERS", "ALIASES", "KINDS", "FrameSequence"]

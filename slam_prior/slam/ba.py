@@ -62,11 +62,11 @@ def _linearise(poses, disps, intr, ii, jj, target, weight, opt: BAOptions, dtype
     rep = reproject(poses, disps, intr, ii, jj, jacobians=True)
     E = len(ii)
     r = (target - rep.coords).reshape(E, -1, 2)
+    Jd = rep.Jd.reshape(E, -1, 2)  # d coords / d inverse depth: the direction of the epipolar line
     w = robust_weights(r, (weight * rep.valid[..., None]).reshape(E, -1, 2), opt.huber_px, opt.gate_ratio,
-                       opt.gate_px, epipolar=rep.Jd.reshape(E, -1, 2))
+                       opt.gate_px, epipolar=Jd)
     r = torch.where(w > 0, r, torch.zeros_like(r))
     Jj = rep.Jj.reshape(E, -1, 2, 6)
-    Jd = rep.Jd.reshape(E, -1, 2)
     # d coords / d ξ_i = Jj · B with B = −Ad(G_ij): form the j products once and map them with B
     B = -rep.adjoint
     wJ = w[..., None] * Jj
