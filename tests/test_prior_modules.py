@@ -109,18 +109,19 @@ def test_legacy_nearest_three_and_half_index_pattern():
 def test_position_embedding_uses_scale_factors_not_target_size():
     torch.manual_seed(0)
     encoder = VisionTransformer(CONFIGS["tiny"])
+    dim = encoder.pos_embed.shape[-1]
     grid = encoder.pos_embed[:, 1:].reshape(1, 37, 37, -1).permute(0, 3, 1, 2)
     by_size = F.interpolate(grid, size=(8, 12), mode="bicubic", align_corners=False)
-    by_size = by_size.permute(0, 2, 3, 1).reshape(1, 96, -1)
+    by_size = by_size.permute(0, 2, 3, 1).reshape(1, -1, dim)
     by_factor = F.interpolate(grid, scale_factor=(8.1 / 37, 12.1 / 37), mode="bicubic", align_corners=False)
-    by_factor = by_factor.permute(0, 2, 3, 1).reshape(1, 96, -1)
+    by_factor = by_factor.permute(0, 2, 3, 1).reshape(1, -1, dim)
     ours = encoder.interpolate_pos_embed(8, 12)
-    assert ours.shape == (1, 97, 96)
+    assert ours.shape == (1, 97, dim)
     torch.testing.assert_close(ours[:, :1], encoder.pos_embed[:, :1])
     assert (ours[:, 1:] - by_size).abs().max() > 1e-3
     torch.testing.assert_close(ours[:, 1:], by_factor, rtol=0, atol=0)  # eager mode: the reference's call
     from slam_prior.prior.vit import bicubic_matrix  # the form used under export: the same to float32 rounding
-    exported = (bicubic_matrix(8, 37) @ grid @ bicubic_matrix(12, 37).T).permute(0, 2, 3, 1).reshape(1, 96, -1)
+    exported = (bicubic_matrix(8, 37) @ grid @ bicubic_matrix(12, 37).T).permute(0, 2, 3, 1).reshape(1, -1, dim)
     assert (exported - by_factor).abs().max() < 2e-5 * by_factor.abs().max()
     assert encoder.interpolate_pos_embed(37, 37) is encoder.pos_embed
 
@@ -153,8 +154,12 @@ def test_tiny_model_trains_end_to_end_and_handles_any_patch_multiple():
     assert out["depth"].shape == (1, 1, 112, 168) and out["normal"].shape == (1, 3, 112, 168)
     loss = sum(d.mean() for d in out["depth_list"]) + out["normal_list"][-1].mean() + out["confidence"].mean()
     loss.backward()
-    without_grad = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    trained = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+    without_grad = [n for n, p in trained if p.grad is None or not p.grad.abs().sum() > 0]
     assert without_grad == []
+    # the decoder reads raw block outputs (feature_blocks), so the final LayerNorm is unused and frozen
+    assert [n for n, p in model.named_parameters() if not p.requires_grad] == ["encoder.norm.weight",
+                                                                               "encoder.norm.bias"]
     model.eval()
     with torch.no_grad():
         odd = model(torch.randn(1, 3, 100, 150), all_iterations=False)  # resized up to 112×154 for patches

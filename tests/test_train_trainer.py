@@ -50,7 +50,7 @@ def test_training_steps_reduce_the_loss_on_a_fixed_batch(tmp_path, precision):
     assert all(map(torch.isfinite, map(torch.tensor, losses)))
     assert losses[-1] < 0.85 * losses[0]  # measured 0.76 (fp32 and bf16); single steps are noisy
     assert trainer.step == 8
-    grads = [p.grad for p in trainer.model.parameters()]
+    grads = [p.grad for p in trainer.model.parameters() if p.requires_grad]
     assert all(g is not None and torch.isfinite(g).all() for g in grads)
 
 

@@ -31,7 +31,10 @@ class ConvGRU(nn.Module):
 
     def forward(self, h, biases, *inputs: torch.Tensor) -> torch.Tensor:
         cz, cr, cq = biases
-        x = torch.cat(inputs, dim=1)
+        # inputs in h's dtype and memory layout: under bf16 autocast the float32 state would make the
+        # concatenation float32 and row-major, and every convolution would then cast and re-lay it out
+        layout = torch.channels_last if h.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
+        x = torch.cat([t.to(h.dtype).contiguous(memory_format=layout) for t in inputs], dim=1)
         hx = torch.cat([h, x], dim=1)
         z = torch.sigmoid(self.convz(hx) + cz)
         r = torch.sigmoid(self.convr(hx) + cr)

@@ -131,6 +131,9 @@ class VisionTransformer(nn.Module):
         self.patch_embed = nn.Conv2d(3, dim, kernel_size=p, stride=p)
         self.blocks = nn.ModuleList(Block(config) for _ in range(config.depth))
         self.norm = nn.LayerNorm(dim, eps=1e-6)
+        # read only when the final output feeds the decoder; kept for the checkpoints' keys, frozen otherwise
+        # (so that DDP does not wait for its gradients)
+        self.norm.requires_grad_(self.feature_blocks is None)
         nn.init.trunc_normal_(self.pos_embed, std=0.02)
         nn.init.normal_(self.cls_token, std=1e-6)
         nn.init.normal_(self.register_tokens, std=1e-6)
