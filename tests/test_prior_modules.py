@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import replace
 
 import numpy as np
@@ -154,12 +155,8 @@ def test_tiny_model_trains_end_to_end_and_handles_any_patch_multiple():
     assert out["depth"].shape == (1, 1, 112, 168) and out["normal"].shape == (1, 3, 112, 168)
     loss = sum(d.mean() for d in out["depth_list"]) + out["normal_list"][-1].mean() + out["confidence"].mean()
     loss.backward()
-    trained = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
-    without_grad = [n for n, p in trained if p.grad is None or not p.grad.abs().sum() > 0]
+    without_grad = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
     assert without_grad == []
-    # the decoder reads raw block outputs (feature_blocks), so the final LayerNorm is unused and frozen
-    assert [n for n, p in model.named_parameters() if not p.requires_grad] == ["encoder.norm.weight",
-                                                                               "encoder.norm.bias"]
     model.eval()
     with torch.no_grad():
         odd = model(torch.randn(1, 3, 100, 150), all_iterations=False)  # resized up to 112×154 for patches
@@ -177,3 +174,14 @@ def test_bf16_autocast_keeps_the_refinement_state_in_float32():
             out = model(x, all_iterations=False)
     assert out["depth"].dtype == torch.float32 and out["state_init"].dtype == torch.float32
     assert ((out["depth"] - reference).abs() / reference).median() < 0.01
+
+
+def test_decoder_fed_by_raw_blocks_freezes_the_unused_final_norm():
+    torch.manual_seed(0)
+    config = dataclasses.replace(CONFIGS["tiny"], feature_blocks=(2, 3, 5, 6))
+    model = build_model(config).train()
+    out = model(torch.randn(1, 3, 56, 84))
+    (out["depth"].mean() + out["normal"].mean()).backward()
+    frozen = [n for n, p in model.named_parameters() if not p.requires_grad]
+    assert frozen == ["encoder.norm.weight", "encoder.norm.bias"]
+    assert all(p.grad is not None for p in model.encoder.blocks.parameters())
