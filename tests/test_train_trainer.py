@@ -17,7 +17,7 @@ from slam_prior.prior.checkpoint import load_checkpoint
 from slam_prior.train.cli import add_arguments, settings_from_args
 from slam_prior.train.cli import main as train_main
 from slam_prior.train.objective import LossSettings
-from slam_prior.train.trainer import Trainer, TrainSettings, learning_rate_factor, train
+from slam_prior.train.trainer import Trainer, TrainSettings, learning_rate_factor, scale_correlation, train
 
 FAST_LOSSES = LossSettings(num_boxes=4, num_triplets=200, num_edge_pairs=50, num_plane_pairs=50)
 
@@ -58,6 +58,7 @@ def test_checkpoints_round_trip_and_resume_continues_the_step_count(tmp_path):
     s = settings(tmp_path)
     record = train(s)
     assert record["step"] == 2 and 0 < record["abs_rel"] and 0 <= record["delta1"] <= 1
+    assert -1 <= record["scale_correlation"] <= 1
     out = Path(s.out)
     model, metadata = load_checkpoint(out / "model.pth", expected="tiny")
     assert metadata["cstm_mode"] == "label" and metadata["canonical_focal"] == 1000.0 and metadata["step"] == 2
@@ -129,3 +130,11 @@ def test_cli_loss_weights_change_only_the_named_terms(tmp_path):
     for bad in ("silog", "silog=x", "speed=1", "vnl=-1"):
         with pytest.raises(SlamPriorError, match="--loss-weight"):
             settings_from_args(parser.parse_args(["--shards", "s", "--out", "o", "--loss-weight", bad]))
+
+
+def test_scale_correlation_tells_a_constant_depth_level_from_learned_scale():
+    assert scale_correlation([15.0, 15.0, 15.0], [4.0, 20.0, 60.0]) == 0.0  # one depth level for every image
+    assert scale_correlation([2.0, 10.0, 30.0], [4.0, 20.0, 60.0]) == pytest.approx(1.0)  # off by 2×, same ranks
+    assert scale_correlation([60.0, 12.0, 4.0], [4.0, 20.0, 60.0]) == pytest.approx(-1.0)  # 240 / true
+    # logs ∝ (0, 1, 2) and (0, 2, 1): covariance 1, variances 2 → 0.5
+    assert scale_correlation([1.0, 2.0, 4.0], [1.0, 4.0, 2.0]) == pytest.approx(0.5)

@@ -145,13 +145,24 @@ def choose_device(name: str, ranks: Distributed) -> torch.device:
     return resolve_device(name)
 
 
+def scale_correlation(predicted_medians: list[float], true_medians: list[float]) -> float:
+    """Pearson correlation across images of log predicted and log true median depth: ~0 when the network
+    gives every image the same depth level (it has not learned scale from image content yet), 1 when its
+    per-image scale follows the truth; 0 when either side does not vary."""
+    pred, true = np.log(predicted_medians), np.log(true_medians)
+    if len(pred) < 2 or pred.std() == 0 or true.std() == 0:
+        return 0.0
+    return float(np.corrcoef(pred, true)[0, 1])
+
+
 @torch.no_grad()
 def depth_accuracy(model: torch.nn.Module, data: ShardDataset, device: torch.device, batch_size: int = 4,
                    precision: str = "auto") -> dict[str, float]:
     """Mean AbsRel and δ1 of the model's final depth over the frames of `data` that have valid labels
-    (canonical depths: both metrics are scale-equivariant, so they equal the metric ones)."""
+    (canonical depths: both metrics are scale-equivariant, so they equal the metric ones), and the
+    `scale_correlation` of their per-image median depths."""
     model.eval()
-    abs_rel, delta1 = [], []
+    abs_rel, delta1, medians = [], [], []
     for batch in DataLoader(data, batch_size, shuffle=False):
         with autocast(device, precision):
             pred = model(batch["image"].to(device), all_iterations=False)["depth"].float().cpu()
@@ -161,7 +172,9 @@ def depth_accuracy(model: torch.nn.Module, data: ShardDataset, device: torch.dev
                 metrics = depth_metrics(p, g, mask=m)
                 abs_rel.append(metrics.abs_rel)
                 delta1.append(metrics.delta1)
-    return {"abs_rel": float(np.mean(abs_rel)), "delta1": float(np.mean(delta1))}
+                medians.append((float(np.median(p[m])), float(np.median(g[m]))))
+    return {"abs_rel": float(np.mean(abs_rel)), "delta1": float(np.mean(delta1)),
+            "scale_correlation": scale_correlation(*zip(*medians, strict=True))}
 
 
 class Trainer:
