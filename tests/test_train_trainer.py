@@ -138,3 +138,16 @@ def test_scale_correlation_tells_a_constant_depth_level_from_learned_scale():
     assert scale_correlation([60.0, 12.0, 4.0], [4.0, 20.0, 60.0]) == pytest.approx(-1.0)  # 240 / true
     # logs ∝ (0, 1, 2) and (0, 2, 1): covariance 1, variances 2 → 0.5
     assert scale_correlation([1.0, 2.0, 4.0], [1.0, 4.0, 2.0]) == pytest.approx(0.5)
+
+
+def test_init_starts_a_new_run_from_a_checkpoint_s_weights(tmp_path):
+    first = settings(tmp_path)
+    train(first)
+    trained, _ = load_checkpoint(Path(first.out) / "model.pth")
+    tuned = Trainer(settings(tmp_path, out=str(tmp_path / "tuned"), init=str(Path(first.out) / "model.pth")))
+    assert tuned.step == 0  # a new run: fresh optimiser and schedule
+    for key, value in trained.state_dict().items():
+        assert torch.equal(value, tuned.model.state_dict()[key])
+    assert tuned.metadata()["init"].endswith("model.pth")
+    fresh = Trainer(settings(tmp_path, out=str(tmp_path / "fresh")))
+    assert not all(torch.equal(v, fresh.model.state_dict()[k]) for k, v in trained.state_dict().items())

@@ -36,7 +36,7 @@ from slam_prior.errors import SlamPriorError
 from slam_prior.evaluation.depth import depth_metrics
 from slam_prior.io.atomic import atomic_write, atomic_write_text
 from slam_prior.prior import build_model, get_config
-from slam_prior.prior.checkpoint import save_checkpoint, strict_load
+from slam_prior.prior.checkpoint import load_checkpoint, save_checkpoint, strict_load
 from slam_prior.prior.config import ModelConfig
 from slam_prior.prior.device import autocast, resolve_device
 from slam_prior.train.data import Augmentation, ShardDataset, read_index, split_clips
@@ -78,6 +78,7 @@ class TrainSettings:
     # bf16), "bf16" or "fp32"; weights, optimiser and losses stay float32
     unlabelled_driving: float = 0.5  # fraction of driving clips whose normal labels are not used
     time_limit: float | None = None  # seconds of this run() after which training stops (and saves)
+    init: str | None = None  # checkpoint (our format) whose weights start the run; None: fresh weights
     losses: LossSettings = field(default_factory=LossSettings)
 
     def model_config(self) -> ModelConfig:
@@ -202,6 +203,8 @@ class Trainer:
         self.train_data = ShardDataset(train_clips, augmentation=Augmentation(), seed=settings.seed,
                                        unlabelled_driving=settings.unlabelled_driving, **common)
         self.val_data = ShardDataset(val_clips, **common) if val_clips else None
+        if model is None and settings.init:
+            model = load_checkpoint(settings.init)[0]  # a resume then replaces these weights by the saved ones
         if model is not None and model.config.name != config.name:
             raise SlamPriorError(f"trainer: the given model is a {model.config.name}, settings ask for {config.name}")
         self.model = (model if model is not None else build_model(config)).to(self.device)
@@ -271,6 +274,7 @@ class Trainer:
             "metrics": metrics,
             "step": self.step,
             "crop": list(self.settings.input_crop()),
+            "init": self.settings.init,
         }
 
     # ---------------------------------------------------------------------------------------- loops
