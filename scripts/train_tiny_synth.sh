@@ -5,12 +5,12 @@
 #   2. fine-tuning from stage 1's weights: 2,000 other-sized clips × 3 frames, peak 2e-4, STEPS2 steps.
 # Rendered clips are skipped when present; running it again resumes the stage where it stopped.
 # The model to ship is WORK/finetune/model.pth (about 2 h in all on the 2-core development CPU).
-#   scripts/train_tiny_synth.sh [WORK=runs/tiny_synth] [STEPS1=2500] [STEPS2=3600]
+#   scripts/train_tiny_synth.sh [WORK=runs/tiny_synth] [STEPS1=2500] [STEPS2=3000]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK=${1:-runs/tiny_synth}
 STEPS1=${2:-2500}
-STEPS2=${3:-3600}
+STEPS2=${3:-3000}
 bash scripts/setup.sh
 PY=.venv/bin/python
 COMMON=(--config tiny --batch-size 4 --crop 168 280 --cstm label --val-clips 8 --val-every 500 --log-every 20
