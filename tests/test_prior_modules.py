@@ -177,7 +177,7 @@ def test_bf16_autocast_keeps_the_refinement_state_in_float32():
 
 def test_decoder_fed_by_raw_blocks_freezes_the_unused_final_norm():
     torch.manual_seed(0)
-    config = replace(CONFIGS["tiny"], feature_blocks=(2, 3, 5, 6))
+    config = replace(CONFIGS["tiny"], feature_blocks=(1, 2, 3, 4))
     model = build_model(config).train()
     out = model(torch.randn(1, 3, 56, 84))
     (out["depth"].mean() + out["normal"].mean()).backward()
