@@ -221,7 +221,7 @@ def _stop_with_a_passing_car(street):
 @pytest.mark.parametrize(("prior", "bound"), [(ground_truth_prior, 0.15), (None, 0.25)], ids=["gt", "monocular"])
 def test_a_car_crossing_a_stopped_camera_does_not_move_it(street, prior, bound):
     """The crossing car's matches are dropped by the BA's gate (measured largest position error with the gt
-    prior 0.022 m on an AVX2 CPU and 0.079 m on an AVX-512 one — the flow differs in its last bits — and
+    prior 0.022 m on an AVX2 CPU and 0.079 m on an AVX-512 one, same code, other floating-point results; and
     0.095 m monocular after scaling; without the gate 0.88 m and 1.45 m)."""
     seq = _stop_with_a_passing_car(street)
     result = _run(seq, prior=prior, config=SlamConfig())
