@@ -97,8 +97,8 @@ CONFIGS: dict[str, ModelConfig] = {
         feature_blocks=(10, 20, 30, 40), iters=8,
     ),
     "tiny": ModelConfig(
-        "tiny", embed_dim=96, depth=4, num_heads=2, quarter_dim=24, half_dim=48,
-        hidden_dim=16, depth_head_dim=32, normal_head_dim=32, num_bins=64, iters=4, input_size=(196, 644),
+        "tiny", embed_dim=96, depth=4, num_heads=2, quarter_dim=24, half_dim=48, hidden_dim=16,
+        depth_head_dim=32, normal_head_dim=32, num_bins=64, iters=4, input_size=(196, 644),
     ),
 }
 
