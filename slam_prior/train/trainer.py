@@ -163,7 +163,7 @@ def depth_accuracy(model: torch.nn.Module, data: ShardDataset, device: torch.dev
     (canonical depths: both metrics are scale-equivariant, so they equal the metric ones), and the
     `scale_correlation` of their per-image median depths."""
     model.eval()
-    abs_rel, delta1, medians = [], [], []
+    abs_rel, delta1, predicted_medians, true_medians = [], [], [], []
     for batch in DataLoader(data, batch_size, shuffle=False):
         with autocast(device, precision):
             pred = model(batch["image"].to(device), all_iterations=False)["depth"].float().cpu()
@@ -173,9 +173,10 @@ def depth_accuracy(model: torch.nn.Module, data: ShardDataset, device: torch.dev
                 metrics = depth_metrics(p, g, mask=m)
                 abs_rel.append(metrics.abs_rel)
                 delta1.append(metrics.delta1)
-                medians.append((float(np.median(p[m])), float(np.median(g[m]))))
+                predicted_medians.append(float(np.median(p[m])))
+                true_medians.append(float(np.median(g[m])))
     return {"abs_rel": float(np.mean(abs_rel)), "delta1": float(np.mean(delta1)),
-            "scale_correlation": scale_correlation(*zip(*medians, strict=True))}
+            "scale_correlation": scale_correlation(predicted_medians, true_medians)}
 
 
 class Trainer:
