@@ -40,6 +40,8 @@ def test_convex_upsampling_channel_order_is_neighbour_then_subpixel():
     for (a, b), k in choice.items():
         mask[:, k * 16 + a * 4 + b] = 0.0
     up = convex_upsample(state, mask).numpy()
+    channels_last = convex_upsample(state, mask.contiguous(memory_format=torch.channels_last)).numpy()
+    np.testing.assert_array_equal(channels_last, up)  # the pixel-major mask takes another path, same result
     padded = np.pad(state.numpy(), ((0, 0), (0, 0), (1, 1), (1, 1)))
     for (a, b), k in choice.items():
         di, dj = divmod(k, 3)
@@ -60,11 +62,11 @@ def test_depth_clamp_bounds_match_reference_rounding():
 
 def test_log_depth_state_is_relative_and_starts_at_the_geometric_mean_of_the_bins():
     config = replace(CONFIGS["tiny"], depth_state="log")
-    uniform = torch.full((1, config.num_bins, 1, 1), 1.0 / config.num_bins)
+    uniform = torch.zeros(1, config.num_bins, 1, 1)  # equal logits
     start = depth_from_state(initial_depth_state(uniform, config), config)
     np.testing.assert_allclose(float(start), (config.min_depth * config.max_depth) ** 0.5, rtol=1e-5)
     one_hot = torch.zeros(1, config.num_bins, 1, 1)
-    one_hot[0, 10] = 1.0
+    one_hot[0, 10] = 200.0  # all the probability on bin 10
     bins = log_depth_bins(config.min_depth, config.max_depth, config.num_bins)
     np.testing.assert_allclose(float(depth_from_state(initial_depth_state(one_hot, config), config)), float(bins[10]),
                                rtol=1e-5)
@@ -78,10 +80,11 @@ def test_log_depth_state_is_relative_and_starts_at_the_geometric_mean_of_the_bin
 def test_linear_depth_state_is_the_official_one_and_old_configs_read_as_linear():
     config = CONFIGS["vit_small"]
     assert config.depth_state == "linear"
-    probabilities = torch.softmax(torch.randn(1, config.num_bins, 2, 3), dim=1)
-    bins = log_depth_bins(config.min_depth, config.max_depth, config.num_bins)
-    expected = (probabilities * bins[None, :, None, None]).sum(dim=1, keepdim=True)
-    s = initial_depth_state(probabilities, config)
+    logits = 5 * torch.randn(1, config.num_bins, 2, 3, dtype=torch.float64)
+    probabilities = torch.softmax(logits, dim=1)
+    bins = log_depth_bins(config.min_depth, config.max_depth, config.num_bins).double()
+    expected = (probabilities * bins[None, :, None, None]).sum(dim=1, keepdim=True).float()
+    s = initial_depth_state(logits.float(), config)
     torch.testing.assert_close(s, depth_to_state(expected, config.max_depth))
     torch.testing.assert_close(depth_from_state(s, config), expected)
     saved = CONFIGS["tiny"].to_dict()
@@ -142,8 +145,22 @@ def test_bicubic_matrix_matches_the_scale_factor_interpolation_in_float64():
 def test_gru_keeps_state_when_update_gate_is_closed():
     gru = ConvGRU(4, 3)
     h = torch.randn(1, 4, 5, 5)
-    closed = (torch.full((1, 4, 5, 5), -1e4), torch.zeros(1, 4, 5, 5), torch.zeros(1, 4, 5, 5))
+    closed_z, open_r = torch.full((1, 4, 5, 5), -1e4), torch.zeros(1, 4, 5, 5)
+    closed = (torch.cat([closed_z, open_r], dim=1), torch.zeros(1, 4, 5, 5))
     torch.testing.assert_close(gru(h, closed, torch.randn(1, 3, 5, 5)), h)
+
+
+def test_gru_with_fused_gate_convolution_is_the_textbook_conv_gru():
+    torch.manual_seed(0)
+    gru = ConvGRU(4, 5)
+    h, a, b = torch.randn(2, 4, 6, 7), torch.randn(2, 2, 6, 7), torch.randn(2, 3, 6, 7)
+    cz, cr, cq = torch.randn(3, 2, 4, 6, 7)
+    x = torch.cat([a, b], dim=1)
+    z = torch.sigmoid(gru.convz(torch.cat([h, x], dim=1)) + cz)
+    r = torch.sigmoid(gru.convr(torch.cat([h, x], dim=1)) + cr)
+    q = torch.tanh(gru.convq(torch.cat([r * h, x], dim=1)) + cq)
+    expected = (1 - z) * h + z * q
+    torch.testing.assert_close(gru(h, (torch.cat([cz, cr], dim=1), cq), a, b), expected, rtol=1e-5, atol=1e-6)
 
 
 def test_tiny_model_trains_end_to_end_and_handles_any_patch_multiple():
@@ -184,3 +201,4 @@ def test_decoder_fed_by_raw_blocks_freezes_the_unused_final_norm():
     frozen = [n for n, p in model.named_parameters() if not p.requires_grad]
     assert frozen == ["encoder.norm.weight", "encoder.norm.bias"]
     assert all(p.grad is not None for p in model.encoder.blocks.parameters())
+

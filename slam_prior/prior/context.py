@@ -74,7 +74,10 @@ class ContextEncoder(nn.Module):
         return [(scale.hidden(x), scale.context(x)) for scale, x in zip(self.scales, maps, strict=True)]
 
     def gru_inputs(self, raw: list[tuple[torch.Tensor, torch.Tensor]]):
-        """Initial hidden states tanh(hidden) and the (cz, cr, cq) biases from relu(context), per scale."""
+        """Initial hidden states tanh(hidden) and the GRU biases (cz ⊕ cr, cq) from relu(context), per scale."""
         hidden = [torch.tanh(h) for h, _ in raw]
-        biases = [tuple(conv(F.relu(c)).chunk(3, dim=1)) for conv, (_, c) in zip(self.zqr, raw, strict=True)]
+        biases = []
+        for conv, (h, c) in zip(self.zqr, raw, strict=True):
+            zrq = conv(F.relu(c))
+            biases.append((zrq[:, : 2 * h.shape[1]], zrq[:, 2 * h.shape[1] :]))
         return hidden, biases

@@ -41,7 +41,7 @@ class RaftDptDecoder(nn.Module):
         normal = normalize_normal_kappa(torch.cat([self.normal_head(features), fused[:, -1:]], dim=1))
         if trace is not None:
             trace["depth_logits"] = logits
-        return torch.cat([initial_depth_state(torch.softmax(logits, dim=1), cfg), fused[:, -2:-1], normal], dim=1)
+        return torch.cat([initial_depth_state(logits, cfg), fused[:, -2:-1], normal], dim=1)
 
     def forward(self, features: list[torch.Tensor], grid: tuple[int, int], trace: dict | None = None,
                 all_iterations: bool = True) -> dict:

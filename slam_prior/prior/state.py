@@ -33,13 +33,27 @@ def state_to_depth(s: torch.Tensor, min_depth: float, max_depth: float) -> torch
     return clamp_depth(s * (max_depth / 2) + max_depth, min_depth, max_depth)
 
 
-def initial_depth_state(probabilities: torch.Tensor, config: ModelConfig) -> torch.Tensor:
-    """B×1×h×w depth state from bin probabilities B×num_bins×h×w over `log_depth_bins` of the config."""
-    bins = log_depth_bins(config.min_depth, config.max_depth, config.num_bins, device=probabilities.device)
+def bin_expectation(logits: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """Σ_k softmax(logits)_k · values_k over the channels of B×K×h×w logits, float32, B×1×h×w.
+
+    Written as one exp pass and a 1×1 convolution with the rows (values, 1): softmax, a broadcast
+    multiply and a channel sum make four passes over the K maps, the largest tensor of the decoder
+    (ViT-S, bf16, 2 cores: ~120 of its ~540 ms; eval/results/prior_speed_bf16.md).
+    """
+    with torch.autocast(logits.device.type, enabled=False):
+        logits = logits.float()
+        weights = torch.exp(logits - logits.amax(dim=1, keepdim=True))
+        rows = torch.stack([values.float(), torch.ones_like(values, dtype=torch.float32)])[:, :, None, None]
+        weighted, total = F.conv2d(weights, rows).unbind(dim=1)
+        return (weighted / total)[:, None]
+
+
+def initial_depth_state(logits: torch.Tensor, config: ModelConfig) -> torch.Tensor:
+    """B×1×h×w depth state from the bin logits B×num_bins×h×w over `log_depth_bins` of the config."""
+    bins = log_depth_bins(config.min_depth, config.max_depth, config.num_bins, device=logits.device)
     if config.depth_state == "log":
-        log_depth = (probabilities * bins.log()[None, :, None, None]).sum(dim=1, keepdim=True)
-        return log_depth - math.log(config.max_depth)
-    depth = (probabilities * bins[None, :, None, None]).sum(dim=1, keepdim=True)
+        return bin_expectation(logits, bins.log()) - math.log(config.max_depth)
+    depth = bin_expectation(logits, bins)
     return depth_to_state(clamp_depth(depth, config.min_depth, config.max_depth), config.max_depth)
 
 

@@ -21,7 +21,7 @@ def resize_to(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
 
 
 class ConvGRU(nn.Module):
-    """Convolutional GRU with external context biases (cz, cr, cq)."""
+    """Convolutional GRU with external context biases (czr = cz ⊕ cr along channels, cq)."""
 
     def __init__(self, hidden_dim: int, input_dim: int) -> None:
         super().__init__()
@@ -30,16 +30,18 @@ class ConvGRU(nn.Module):
         self.convq = nn.Conv2d(hidden_dim + input_dim, hidden_dim, 3, padding=1)
 
     def forward(self, h, biases, *inputs: torch.Tensor) -> torch.Tensor:
-        cz, cr, cq = biases
+        czr, cq = biases
         # inputs in h's dtype and memory layout: under bf16 autocast the float32 state would make the
         # concatenation float32 and row-major, and every convolution would then cast and re-lay it out
         layout = torch.channels_last if h.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
         x = torch.cat([t.to(h.dtype).contiguous(memory_format=layout) for t in inputs], dim=1)
         hx = torch.cat([h, x], dim=1)
-        z = torch.sigmoid(self.convz(hx) + cz)
-        r = torch.sigmoid(self.convr(hx) + cr)
+        # the z and r gates read the same input: one convolution with both kernels, one pass over hx
+        weight = torch.cat([self.convz.weight, self.convr.weight])
+        bias = torch.cat([self.convz.bias, self.convr.bias])
+        z, r = torch.sigmoid(F.conv2d(hx, weight, bias, padding=1) + czr).chunk(2, dim=1)
         q = torch.tanh(self.convq(torch.cat([r * h, x], dim=1)) + cq)
-        return (1 - z) * h + z * q
+        return torch.lerp(h, q, z)  # (1 − z)·h + z·q
 
 
 def conv_head(in_dim: int, hidden: int, out_dim: int, out_kernel: int = 3) -> nn.Sequential:
@@ -85,13 +87,15 @@ def convex_upsample(state: torch.Tensor, mask: torch.Tensor, factor: int = 4) ->
     b, c, h, w = state.shape
     dtype = torch.promote_types(state.dtype, torch.float32)
     with torch.autocast(state.device.type, enabled=False):
-        weights = torch.softmax(mask.to(dtype).view(b, 9, factor * factor, h * w), dim=1)
+        # pixel-major operands (B·hw batches of small matrices): one (C×9)·(9×f²) product per pixel, so
+        # that forward and backward are batched matmuls (~2× faster on CPU than broadcast multiply-adds,
+        # whose backward reduces over broadcast axes). A channels_last mask is pixel-major already, and the
+        # softmax then runs on it in place of a transposed copy (ViT-S: 2 copies of 9·16·hw values saved)
+        mask = mask.to(dtype).permute(0, 2, 3, 1).reshape(b, h * w, 9, factor * factor)
+        weights = torch.softmax(mask, dim=2)
         patches = F.unfold(state.to(dtype), kernel_size=3, padding=1).view(b, c, 9, h * w)
-        # one (C×9)·(9×f²) product per pixel: forward and backward are batched matmuls, ~2× faster on CPU
-        # than broadcast multiply-adds, whose backward reduces over broadcast axes. Contiguous operands: on
-        # the permuted views a batch of one image falls into a per-pixel loop (27 ms instead of 1.3 ms at
-        # 49×161, measured on the 2-core CPU)
-        up = torch.matmul(patches.permute(0, 3, 1, 2).contiguous(),
-                          weights.permute(0, 3, 1, 2).contiguous())  # B×hw×C×f²
+        # contiguous: on permuted views a batch of one image falls into a per-pixel loop (27 ms instead of
+        # 1.3 ms at 49×161, measured on the 2-core CPU)
+        up = torch.matmul(patches.permute(0, 3, 1, 2).contiguous(), weights.contiguous())  # B×hw×C×f²
     up = up.view(b, h, w, c, factor, factor)
     return up.permute(0, 3, 1, 4, 2, 5).reshape(b, c, factor * h, factor * w)
