@@ -101,3 +101,19 @@ def test_bad_arguments_raise():
         depth_to_normal(torch.ones(5, 5), (1, 1, 2, 2))
     with pytest.raises(SlamPriorError, match="intrinsics"):
         depth_to_normal(torch.ones(2, 1, 5, 5), torch.ones(3, 4))
+
+
+@pytest.mark.parametrize("window", [3, 5])
+def test_rough_surfaces_give_the_adjugate_of_each_window_s_scatter_matrix(window):
+    rng = np.random.default_rng(0)
+    depth = 3.0 + rng.uniform(0.0, 0.4, (CAM.height, CAM.width))  # no window is planar
+    normal, valid = depth_to_normal(as_batch(depth), CAM.as_tuple(), window)
+    points = depth_to_points(as_batch(depth), CAM.as_tuple())[0].permute(1, 2, 0).numpy()
+    pad = window // 2
+    for v, u in [(pad, pad), (10, 20), (CAM.height - 1 - pad, CAM.width - 1 - pad)]:
+        patch = points[v - pad : v + pad + 1, u - pad : u + pad + 1].reshape(-1, 3)
+        mean = patch.mean(axis=0)
+        scatter = (patch - mean).T @ (patch - mean)
+        expected = np.linalg.det(scatter) * np.linalg.inv(scatter) @ -mean  # adj(C) · (−X̄), see the module
+        assert valid[0, 0, v, u]
+        np.testing.assert_allclose(normal[0, :, v, u].numpy(), expected / np.linalg.norm(expected), atol=1e-9)

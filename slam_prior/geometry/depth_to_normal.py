@@ -56,13 +56,9 @@ def depth_to_normal(depth: torch.Tensor, intrinsics, window: int = 3) -> tuple[t
     points = depth_to_points(safe, intrinsics)
     b, _, h, w = depth.shape
     pad = window // 2
-    patches = F.unfold(points, window, padding=pad).view(b, 3, window * window, h, w)
-    mean = patches.mean(dim=2)
-    x, y, z = (patches - mean[:, :, None]).unbind(dim=1)
-    # the six distinct entries of the symmetric scatter matrix, written out (an einsum is ~3× slower on CPU)
-    cxx, cxy, cxz = (x * x).sum(1), (x * y).sum(1), (x * z).sum(1)
-    cyy, cyz, czz = (y * y).sum(1), (y * z).sum(1), (z * z).sum(1)
-    raw = _adjugate_times((cxx, cxy, cxz, cyy, cyz, czz), -mean)
+    mean, scatter = _window_scatter(points, window)
+    cxx, _, _, cyy, _, czz = scatter
+    raw = _adjugate_times(scatter, -mean)
     tiny = torch.finfo(raw.dtype).tiny  # clamped before the square roots: finite gradients at 0
     length = raw.square().sum(dim=1, keepdim=True).clamp_min(tiny).sqrt()
     scale = (cxx + cyy + czz)[:, None] ** 2 * mean.square().sum(dim=1, keepdim=True).clamp_min(tiny).sqrt()
@@ -72,6 +68,31 @@ def depth_to_normal(depth: torch.Tensor, intrinsics, window: int = 3) -> tuple[t
     valid = whole_window & inside & (length > 1e-10 * scale) & ok
     normal = raw / torch.where(valid, length, torch.ones_like(length))
     return normal * valid, valid
+
+
+def _window_scatter(points: torch.Tensor, window: int):
+    """(mean B×3×H×W, the six distinct entries of the centred scatter matrix, each B×H×W) of every pixel's
+    window×window neighbourhood of points B×3×H×W (zero points beyond the border).
+
+    Accumulated over the window's shifts from the offsets q to the centre point, C = Σ q qᵀ − n q̄ q̄ᵀ: the
+    offsets are small, so nothing cancels as with moments of the points themselves (Σ p pᵀ − n p̄ p̄ᵀ loses
+    ~4 digits at 100 m), and no window×window copy of the points is made (an unfold and the ops on it
+    took 1.5× as long, forward and backward, on the 2-core CPU at 4×168×280)."""
+    h, w = points.shape[-2:]
+    pad = window // 2
+    padded = F.pad(points, (pad, pad, pad, pad))
+    n = window * window
+    sx = sy = sz = cxx = cxy = cxz = cyy = cyz = czz = 0.0
+    for di in range(window):
+        for dj in range(window):
+            x, y, z = (padded[..., di : di + h, dj : dj + w] - points).unbind(dim=1)
+            sx, sy, sz = sx + x, sy + y, sz + z
+            cxx, cxy, cxz = cxx + x * x, cxy + x * y, cxz + x * z
+            cyy, cyz, czz = cyy + y * y, cyz + y * z, czz + z * z
+    mx, my, mz = sx / n, sy / n, sz / n
+    scatter = (cxx - n * mx * mx, cxy - n * mx * my, cxz - n * mx * mz,
+               cyy - n * my * my, cyz - n * my * mz, czz - n * mz * mz)
+    return points + torch.stack([mx, my, mz], dim=1), scatter
 
 
 def _adjugate_times(c: tuple[torch.Tensor, ...], v: torch.Tensor) -> torch.Tensor:
