@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ EVAL = Path(__file__).resolve().parents[1] / "eval"
 def load_script(name: str):
     spec = importlib.util.spec_from_file_location(name, EVAL / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up while the script runs
     spec.loader.exec_module(module)
     return module
 
@@ -130,3 +132,24 @@ def test_depth_benchmark_command_on_real_frames(shared_dir, tmp_path, monkeypatc
     assert results["n_images"] == 2 and results["crop"] == "eigen" and results["max_depth"] == 10.0
     assert results["normal"] is None  # the real frames have no ground-truth normals
     assert "| affine_invariant |" in out.read_text() and "--real nyu" in out.read_text()
+
+
+def test_structure_probe_scores_the_truth_based_references_as_their_definitions_say(tmp_path):
+    from test_train_data import write_fake_shards
+
+    probe = load_script("structure_probe")
+    shards = tmp_path / "shards"
+    shards.mkdir()
+    write_fake_shards(shards, frames=2, clips=3)
+    out = tmp_path / "structure.md"
+    assert probe.main(["--shards", str(shards), "--val-clips", "1", "--images", "2", "--out", str(out)]) == 0
+    rows = {line.split(" | ")[0].strip("| "): [float(v) for v in line.strip(" |").split(" | ")[1:]]
+            for line in out.read_text().splitlines() if line.startswith("| ") and "---" not in line
+            and not line.startswith("| prediction")}
+    assert set(rows) >= {"tiny-synth", "truth", "truth × 2", "constant (median)"}
+    silog_train, rpnl_train, vnl_train, _, silog_val, rpnl_val, vnl_val, _ = rows["truth"]
+    assert max(silog_train, rpnl_train, vnl_train, silog_val, rpnl_val, vnl_val) < 1e-3
+    # ×2: SILog = ln 2 · sqrt(1 − λ) with the variance focus λ = 0.15; RPNL and VNL are scale-invariant
+    assert rows["truth × 2"][0] == pytest.approx(np.log(2) * np.sqrt(0.85), abs=2e-3)
+    assert rows["truth × 2"][1] < 1e-3 and rows["truth × 2"][2] < 1e-3
+    assert rows["constant (median)"][1] == pytest.approx(1.0, abs=1e-3)  # no structure in any box
