@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, default_collate
 
 from slam_prior.evaluation.report import markdown_header
 from slam_prior.io.atomic import atomic_write_text
@@ -34,10 +34,11 @@ from slam_prior.prior import DepthPrior
 from slam_prior.prior.device import autocast
 from slam_prior.train import losses
 from slam_prior.train.data import Augmentation, ShardDataset, read_index, split_clips
-from slam_prior.train.objective import LossSettings, sequence_loss
+from slam_prior.train.objective import LossSettings
+from slam_prior.train.trainer import training_loss
 
 CROP = (168, 280)  # the training crop of the shipped recipe
-VARIANCE_FOCUS = LossSettings().variance_focus
+LOSSES = LossSettings()  # the default weights and sample counts of training
 
 
 @dataclass
@@ -52,16 +53,15 @@ class Probe:
     def of(cls, batch: dict, seed: int = 1) -> Probe:
         gt, mask = batch["depth"], batch["depth_mask"]
         generator = torch.Generator().manual_seed(seed)
-        boxes = losses.random_boxes(gt.shape[0], gt.shape[2], gt.shape[3], LossSettings().num_boxes,
-                                    generator=generator)
-        reference = losses.rpnl_reference(gt, mask, boxes, LossSettings().rpnl_samples, generator)
-        return cls(batch, reference, losses.sample_triplets(mask, LossSettings().num_triplets, generator))
+        boxes = losses.random_boxes(gt.shape[0], gt.shape[2], gt.shape[3], LOSSES.num_boxes, generator=generator)
+        reference = losses.rpnl_reference(gt, mask, boxes, LOSSES.rpnl_samples, generator)
+        return cls(batch, reference, losses.sample_triplets(mask, LOSSES.num_triplets, generator))
 
     def terms(self, depth: torch.Tensor) -> dict[str, float]:
         gt, mask, k = self.batch["depth"], self.batch["depth_mask"], self.batch["intrinsics"]
         depth = depth.clamp_min(0.1)
         return {
-            "silog": float(losses.silog_loss(depth, gt, mask, VARIANCE_FOCUS)),
+            "silog": float(losses.silog_loss(depth, gt, mask, LOSSES.variance_focus)),
             "rpnl": float(losses.rpnl_loss(depth, gt, mask, reference=self.reference)),
             "vnl": float(losses.vnl_loss(depth, gt, k, mask, triplets=self.triplets)),
             "log_corr": log_correlation(depth, gt, mask),
@@ -75,11 +75,6 @@ def log_correlation(depth: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -
         pair = torch.stack([d[m].log(), g[m].log()])
         values.append(float(torch.corrcoef(pair)[0, 1]) if m.sum() > 2 else float("nan"))
     return sum(values) / len(values)
-
-
-def stacked(dataset: ShardDataset, indices) -> dict:
-    items = [dataset[i] for i in indices]
-    return {key: torch.stack([item[key] for item in items]) for key in items[0]}
 
 
 def truth_based(batch: dict) -> dict[str, torch.Tensor]:
@@ -107,10 +102,7 @@ def fit(model: torch.nn.Module, batches, steps: int, lr: float, precision: str) 
     optimizer = torch.optim.AdamW(model.parameters(), lr, weight_decay=0.01)
     generator = torch.Generator().manual_seed(0)
     for _ in range(steps):
-        batch = next(batches)
-        with autocast(torch.device("cpu"), precision):
-            outputs = model(batch["image"].contiguous(memory_format=torch.channels_last))
-        loss, _ = sequence_loss(outputs, batch, LossSettings(), generator)
+        loss, _ = training_loss(model, next(batches), LOSSES, generator, torch.device("cpu"), precision)
         optimizer.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -163,9 +155,9 @@ def main(argv: list[str] | None = None) -> int:
               "canonical_focal": float(prior.metadata["canonical_focal"])}
     step = max(len(train_clips) // args.images, 1)
     plain = ShardDataset(train_clips[::step][: args.images], **common)
-    train_probe = Probe.of(stacked(plain, [plain.clips[c]["frames"] * c for c in range(len(plain.clips))]))
+    train_probe = Probe.of(default_collate([plain[plain.clips[c]["frames"] * c] for c in range(len(plain.clips))]))
     val = ShardDataset(val_clips, **common)
-    val_probe = Probe.of(stacked(val, range(0, len(val), max(len(val) // args.images, 1))))
+    val_probe = Probe.of(default_collate([val[i] for i in range(0, len(val), max(len(val) // args.images, 1))]))
 
     rows = [(args.prior, train_probe.terms(predict(model, train_probe.batch, args.precision)),
              val_probe.terms(predict(model, val_probe.batch, args.precision)))]

@@ -113,6 +113,18 @@ def learning_rate_factor(step: int, settings: TrainSettings) -> float:
     return settings.min_lr_ratio + (1 - settings.min_lr_ratio) * (1 - progress) ** settings.decay_power
 
 
+def training_loss(network: torch.nn.Module, batch: dict, losses: LossSettings, generator: torch.Generator,
+                  device: torch.device, precision: str) -> tuple[torch.Tensor, dict[str, float]]:
+    """(total loss, weighted terms) of one batch as training computes them: the batch moved to `device`, the
+    network under `precision` (autocast) on a channels_last image, the outputs and losses in float32."""
+    batch = {k: v.to(device) for k, v in batch.items()}
+    with autocast(device, precision):
+        outputs = network(batch["image"].contiguous(memory_format=torch.channels_last))
+    outputs = {k: [v.float() for v in value] if isinstance(value, list) else value.float()
+               for k, value in outputs.items()}
+    return sequence_loss(outputs, batch, losses, generator)
+
+
 def parameter_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
     """AdamW groups: weight decay on matrices and kernels, none on biases, norms, tokens and embeddings."""
     decay, plain = [], []
@@ -293,12 +305,8 @@ class Trainer:
     def train_step(self, batch: dict) -> dict[str, float]:
         """One optimisation step on a batch; returns the loss terms and the LR used."""
         self.network.train()
-        batch = {k: v.to(self.device) for k, v in batch.items()}
-        with autocast(self.device, self.settings.precision):
-            outputs = self.network(batch["image"].contiguous(memory_format=torch.channels_last))
-        outputs = {k: [v.float() for v in value] if isinstance(value, list) else value.float()
-                   for k, value in outputs.items()}
-        total, terms = sequence_loss(outputs, batch, self.settings.losses, self.generator)
+        total, terms = training_loss(self.network, batch, self.settings.losses, self.generator, self.device,
+                                     self.settings.precision)
         if not torch.isfinite(total):
             raise SlamPriorError(f"training diverged at step {self.step}: loss is {float(total)}; lower --lr")
         self.optimizer.zero_grad(set_to_none=True)
