@@ -148,6 +148,9 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
     parser.add_argument("--without-confidence", action="store_true",
                         help="also run each network prior with its confidence left out of the BA weights")
+    parser.add_argument("--prior-alphas", type=float, nargs="*", default=[],
+                        help="also run every prior mode with these weights of the depth-prior residual "
+                             "(SlamConfig.prior_alpha; the default's rows are the plain ones)")
     args = parser.parse_args()
     args.load_start = os.getloadavg()[0]
     torch.set_num_threads(args.threads)
@@ -155,12 +158,17 @@ def main() -> int:
     for seed in args.seeds:
         frame_list, gt = render(seed, args.frames)
         paths[seed] = gt.path_length()
-        variants = [(mode, mode, True) for mode in args.modes]
+        default_alpha = SlamConfig().prior_alpha
+        variants = [(mode, mode, True, default_alpha) for mode in args.modes]
         if args.without_confidence:  # network priors once more with the prior weighted alike everywhere
-            variants += [(f"{mode} (no confidence)", mode, False) for mode in args.modes if mode not in MODES]
-        for label, mode, confidence in variants:
-            summary = run_slam(frame_list, mode, SlamConfig(prior_confidence=confidence),
-                               Path(args.out) / f"seed{seed}" / label.replace(" ", "_"), seed=seed)
+            variants += [(f"{mode} (no confidence)", mode, False, default_alpha)
+                         for mode in args.modes if mode not in MODES]
+        variants += [(f"{mode} (prior weight {alpha:g})", mode, True, alpha)
+                     for mode in args.modes if mode != "none" for alpha in args.prior_alphas]
+        for label, mode, confidence, alpha in variants:
+            config = SlamConfig(prior_confidence=confidence, prior_alpha=alpha)
+            summary = run_slam(frame_list, mode, config, Path(args.out) / f"seed{seed}" / label.replace(" ", "_"),
+                               seed=seed)
             t_rel, r_rel, scale = score(gt, summary.trajectory, mode)
             stats = summary.result.stats
             runs.append({"seed": seed, "mode": label, "t_rel": t_rel, "r_rel": r_rel, "scale": scale,

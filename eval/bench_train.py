@@ -6,7 +6,8 @@ forward + backward, losses, optimiser), for this tree and, side by side in the s
 
 Each variant runs in its own process (`worker` mode) with the same settings: tiny, crop 168×280,
 batch 4, CSTM_label, the default losses. A timed step is `next(batch)` from the trainer's loader (no
-loader workers, so data preparation is counted) + `train_step`. Variants alternate, run by run, so a
+loader workers, so data preparation is counted; one variant with the loader worker process that
+scripts/train_tiny_synth.sh uses) + `train_step`. Variants alternate, run by run, so a
 change of machine load hits them alike; each figure is the median over runs of the mean step time of
 `--steps` steps after 2 warm-up steps. The worker also prints a breakdown (data, network, losses) and
 the top operators of one step under torch.profiler, for the report.
@@ -37,7 +38,7 @@ def worker(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
     fields = {f.name for f in dataclasses.fields(TrainSettings)}
     options = dict(shards=args.shards, out=tempfile.mkdtemp(), config="tiny", crop=(168, 280), batch_size=4,
-                   cstm_mode="label", val_clips=1, workers=0, seed=0)
+                   cstm_mode="label", val_clips=1, workers=args.workers, seed=0)
     if "precision" in fields:
         options["precision"] = args.precision
     trainer = Trainer(TrainSettings(**options))
@@ -63,9 +64,10 @@ def worker(args: argparse.Namespace) -> None:
     print("RESULT " + json.dumps(result))
 
 
-def run_variant(tree: Path, args: argparse.Namespace, precision: str, profile: bool) -> dict:
+def run_variant(tree: Path, args: argparse.Namespace, precision: str, workers: int, profile: bool) -> dict:
     command = [sys.executable, str(Path(__file__).resolve()), "worker", "--shards", args.shards,
-               "--threads", str(args.threads), "--steps", str(args.steps), "--precision", precision]
+               "--threads", str(args.threads), "--steps", str(args.steps), "--precision", precision,
+               "--workers", str(workers)]
     if profile:
         command.append("--profile")
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS=str(args.threads))
@@ -77,11 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("mode", nargs="?", default="compare", choices=("compare", "worker"))
     parser.add_argument("--shards", required=True)
-    parser.add_argument("--compare", type=Path, help="another checkout to measure beside this tree ('before')")
+    parser.add_argument("--compare", type=Path, nargs="*", default=[],
+                        help="other checkouts to measure beside this tree, named by their folders")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--steps", type=int, default=4, help="timed steps per run")
     parser.add_argument("--precision", default="auto", help="(worker) precision of the trainer, if it has one")
+    parser.add_argument("--workers", type=int, default=0, help="(worker) data loader processes")
     parser.add_argument("--profile", action="store_true", help="(worker) also profile one step")
     parser.add_argument("--out", type=Path, default=Path("eval/results/train_throughput.md"))
     args = parser.parse_args(argv)
@@ -93,17 +97,19 @@ def main(argv: list[str] | None = None) -> int:
     from slam_prior.evaluation.report import markdown_header
     from slam_prior.io.atomic import atomic_write_text
 
-    variants = [("this tree, bf16 autocast", ROOT, "bf16"), ("this tree, fp32", ROOT, "fp32")]
-    if args.compare:
-        variants.insert(0, (f"before ({args.compare.name})", args.compare, "fp32"))
-    samples = {name: [] for name, _, _ in variants}
+    # (name, tree, precision, loader worker processes); the training script runs one loader worker
+    variants = [("this tree, bf16 autocast", ROOT, "bf16", 0), ("this tree, fp32", ROOT, "fp32", 0),
+                ("this tree, bf16 autocast, 1 loader worker", ROOT, "bf16", 1)]
+    for tree in reversed(args.compare):  # "auto" is bf16 where the checkout's trainer has a precision setting
+        variants.insert(0, (f"{tree.name}", tree, "auto", 0))
+    samples = {name: [] for name, *_ in variants}
     profiles = {}
     load = []
     for run in range(args.runs):
-        for name, tree, precision in variants:
-            result = run_variant(tree, args, precision, profile=run == 0)
+        for name, tree, precision, workers in variants:
+            result = run_variant(tree, args, precision, workers, profile=run == 0 and workers == 0)
             samples[name].append(result["samples_per_s"])
-            if run == 0:
+            if "top_ops" in result:
                 profiles[name] = result
             load.append(os.getloadavg()[0])
     base = statistics.median(samples[variants[0][0]])
@@ -113,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
              f"{args.runs} runs of the mean of {args.steps} steps (data + step); 1-minute load average during "
              f"the runs {min(load):.1f}–{max(load):.1f}.\n\n")
     text += "| variant | samples/s (median) | runs | step s | × first row |\n| --- | ---: | --- | ---: | ---: |\n"
-    for name, _, _ in variants:
+    for name, *_ in variants:
         median = statistics.median(samples[name])
         runs = " ".join(f"{v:.2f}" for v in samples[name])
         text += f"| {name} | {median:.2f} | {runs} | {4 / median:.2f} | {median / base:.2f} |\n"

@@ -117,3 +117,30 @@ def test_rough_surfaces_give_the_adjugate_of_each_window_s_scatter_matrix(window
         expected = np.linalg.det(scatter) * np.linalg.inv(scatter) @ -mean  # adj(C) · (−X̄), see the module
         assert valid[0, 0, v, u]
         np.testing.assert_allclose(normal[0, :, v, u].numpy(), expected / np.linalg.norm(expected), atol=1e-9)
+
+
+@pytest.mark.parametrize("window", [3, 5])
+def test_hand_written_backward_matches_finite_differences_with_holes_and_a_batch(window):
+    rng = np.random.default_rng(2)
+    depth = torch.from_numpy(rng.uniform(2.0, 3.0, (2, 1, 9, 11))).requires_grad_()
+    with torch.no_grad():
+        depth[1, 0, 4, 5] = -1.0  # an invalid pixel (also after a finite-difference step): it and the
+        # windows around it drop out
+    k = torch.tensor([[9.0, 8.0, 5.0, 4.0], [7.0, 7.5, 5.5, 4.5]], dtype=torch.float64)
+    weights = torch.from_numpy(rng.normal(size=(2, 3, 9, 11)))
+    torch.autograd.gradcheck(lambda d: (depth_to_normal(d, k, window)[0] * weights).sum(), (depth,))
+
+
+def test_float32_gradients_of_far_surfaces_agree_with_float64():
+    rng = np.random.default_rng(3)
+    cam = Pinhole(200.0, 200.0, 31.5, 23.5, 64, 48)
+    n = np.array([0.1, -0.6, -0.8])
+    depth, _ = plane_depth(n / np.linalg.norm(n), -60.0, cam)  # ~75–100 m away
+    depth = depth * (1 + rng.uniform(0, 0.002, depth.shape))
+    weights = torch.from_numpy(rng.normal(size=(1, 3, cam.height, cam.width)))
+    grads = []
+    for dtype in (torch.float64, torch.float32):
+        d = as_batch(depth).to(dtype).requires_grad_()
+        (depth_to_normal(d, cam.as_tuple())[0] * weights.to(dtype)).sum().backward()
+        grads.append(d.grad.double())
+    assert torch.linalg.norm(grads[1] - grads[0]) < 1e-3 * torch.linalg.norm(grads[0])

@@ -62,7 +62,7 @@ def depth_to_normal(depth: torch.Tensor, intrinsics, window: int = 3) -> tuple[t
     tiny = torch.finfo(raw.dtype).tiny  # clamped before the square roots: finite gradients at 0
     length = raw.square().sum(dim=1, keepdim=True).clamp_min(tiny).sqrt()
     scale = (cxx + cyy + czz)[:, None] ** 2 * mean.square().sum(dim=1, keepdim=True).clamp_min(tiny).sqrt()
-    whole_window = F.max_pool2d((~ok).to(depth.dtype), window, stride=1, padding=pad) < 0.5
+    whole_window = _box_sum((~ok).to(depth.dtype), window) < 0.5  # no invalid depth in the window
     inside = torch.zeros_like(ok)
     inside[..., pad : h - pad, pad : w - pad] = True  # the window lies in the image
     valid = whole_window & inside & (length > 1e-10 * scale) & ok
@@ -72,27 +72,87 @@ def depth_to_normal(depth: torch.Tensor, intrinsics, window: int = 3) -> tuple[t
 
 def _window_scatter(points: torch.Tensor, window: int):
     """(mean B×3×H×W, the six distinct entries of the centred scatter matrix, each B×H×W) of every pixel's
-    window×window neighbourhood of points B×3×H×W (zero points beyond the border).
+    window×window neighbourhood of points B×3×H×W (zero points beyond the border)."""
+    mean, scatter = _WindowScatter.apply(points, window)
+    return mean, scatter.unbind(dim=1)
 
-    Accumulated over the window's shifts from the offsets q to the centre point, C = Σ q qᵀ − n q̄ q̄ᵀ: the
-    offsets are small, so nothing cancels as with moments of the points themselves (Σ p pᵀ − n p̄ p̄ᵀ loses
-    ~4 digits at 100 m), and no window×window copy of the points is made (an unfold and the ops on it
-    took 1.5× as long, forward and backward, on the 2-core CPU at 4×168×280)."""
-    h, w = points.shape[-2:]
-    pad = window // 2
-    padded = F.pad(points, (pad, pad, pad, pad))
-    n = window * window
-    sx = sy = sz = cxx = cxy = cxz = cyy = cyz = czz = 0.0
-    for di in range(window):
-        for dj in range(window):
-            x, y, z = (padded[..., di : di + h, dj : dj + w] - points).unbind(dim=1)
-            sx, sy, sz = sx + x, sy + y, sz + z
-            cxx, cxy, cxz = cxx + x * x, cxy + x * y, cxz + x * z
-            cyy, cyz, czz = cyy + y * y, cyz + y * z, czz + z * z
-    mx, my, mz = sx / n, sy / n, sz / n
-    scatter = (cxx - n * mx * mx, cxy - n * mx * my, cxz - n * mx * mz,
-               cyy - n * my * my, cyz - n * my * mz, czz - n * mz * mz)
-    return points + torch.stack([mx, my, mz], dim=1), scatter
+
+class _WindowScatter(torch.autograd.Function):
+    """Window means and scatter entries (xx, xy, xz, yy, yz, zz) as B×3×H×W and B×6×H×W, with a hand-written
+    backward: autograd through the forward's 9·18 elementwise operations took ~3× the forward's time.
+
+    Forward: accumulated over the window's shifts from the offsets q to the centre point,
+    C = Σ q qᵀ − n q̄ q̄ᵀ: the offsets are small, so nothing cancels as with moments of the points
+    themselves (Σ p pᵀ − n p̄ p̄ᵀ loses ~4 digits at 100 m), and no window×window copy of the points is
+    made (an unfold and the ops on it took 1.5× as long on the 2-core CPU at 4×168×280).
+
+    Backward: a point t of the windows c gets Σ_c [G_c (p_t − p̄_c) + ∂L/∂p̄_c / n], where G_c is ∂L/∂C_c
+    with a doubled diagonal (∂C/∂p̄ vanishes, as Σ (p − p̄) = 0). Written as (Σ_c G_c) p_t − Σ_c (G_c p̄_c −
+    ∂L/∂p̄_c / n), two box sums; the cancellation between the two terms costs float32 digits in the
+    gradient only (relative ~1e-5 at 100 m), never in the forward values.
+    """
+
+    @staticmethod
+    def forward(ctx, points: torch.Tensor, window: int):
+        h, w = points.shape[-2:]
+        pad = window // 2
+        padded = F.pad(points, (pad, pad, pad, pad))
+        n = window * window
+        sums = None  # x, y, z, xx, xy, xz, yy, yz, zz of the offsets, accumulated in place (no graph here)
+        for di in range(window):
+            for dj in range(window):
+                if di == dj == pad:
+                    continue  # the centre's offset is zero
+                x, y, z = (padded[..., di : di + h, dj : dj + w] - points).unbind(dim=1)
+                products = ((x, x), (x, y), (x, z), (y, y), (y, z), (z, z))
+                if sums is None:
+                    sums = [x.clone(), y.clone(), z.clone()] + [a * b for a, b in products]
+                    continue
+                for total, value in zip(sums[:3], (x, y, z), strict=True):
+                    total += value
+                for total, (a, b) in zip(sums[3:], products, strict=True):
+                    total.addcmul_(a, b)
+        sx, sy, sz, cxx, cxy, cxz, cyy, cyz, czz = sums
+        mx, my, mz = sx / n, sy / n, sz / n
+        scatter = torch.stack([cxx - n * mx * mx, cxy - n * mx * my, cxz - n * mx * mz,
+                               cyy - n * my * my, cyz - n * my * mz, czz - n * mz * mz], dim=1)
+        mean = points + torch.stack([mx, my, mz], dim=1)
+        ctx.window = window
+        ctx.save_for_backward(points, mean)
+        return mean, scatter
+
+    @staticmethod
+    def backward(ctx, grad_mean: torch.Tensor | None, grad_scatter: torch.Tensor | None):
+        points, mean = ctx.saved_tensors
+        window = ctx.window
+        if grad_mean is None:
+            grad_mean = torch.zeros_like(mean)
+        if grad_scatter is None:
+            grad_scatter = mean.new_zeros(mean.shape[0], 6, *mean.shape[2:])
+        gxx, gxy, gxz, gyy, gyz, gzz = grad_scatter.unbind(dim=1)
+        rows = ((2 * gxx, gxy, gxz), (gxy, 2 * gyy, gyz), (gxz, gyz, 2 * gzz))  # G with a doubled diagonal
+        mx, my, mz = mean.unbind(dim=1)
+        offset = [g0 * mx + g1 * my + g2 * mz for g0, g1, g2 in rows]  # G p̄ − ∂L/∂p̄ / n
+        offset = torch.stack(offset, dim=1) - grad_mean / (window * window)
+        coefficients = torch.stack([2 * gxx, gxy, gxz, 2 * gyy, gyz, 2 * gzz], dim=1)
+        sums = _box_sum(torch.cat([coefficients, offset], dim=1), window)
+        sxx, sxy, sxz, syy, syz, szz, ox, oy, oz = sums.unbind(dim=1)
+        x, y, z = points.unbind(dim=1)
+        grad = torch.stack([sxx * x + sxy * y + sxz * z - ox, sxy * x + syy * y + syz * z - oy,
+                            sxz * x + syz * y + szz * z - oz], dim=1)
+        return grad, None
+
+
+def _box_sum(x: torch.Tensor, window: int) -> torch.Tensor:
+    """Sum over every pixel's window×window neighbourhood (zeros beyond the border): separable, in place."""
+    for dim in (-1, -2):
+        acc = x.clone()
+        size = x.shape[dim]
+        for shift in range(1, window // 2 + 1):
+            acc.narrow(dim, shift, size - shift).add_(x.narrow(dim, 0, size - shift))
+            acc.narrow(dim, 0, size - shift).add_(x.narrow(dim, shift, size - shift))
+        x = acc
+    return x
 
 
 def _adjugate_times(c: tuple[torch.Tensor, ...], v: torch.Tensor) -> torch.Tensor:
