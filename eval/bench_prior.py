@@ -1,5 +1,5 @@
-"""Speed of the depth-normal prior: ViT-S at 616×1064 (latency, peak memory) and `tiny` at 196×644 (fps),
-in fp32 and under bf16 autocast, with the bf16 depth's deviation from the fp32 depth of the same weights.
+"""Speed of the depth-normal prior: the ViT presets (S, L, giant2) at 616×1064 (latency, peak memory) and
+`tiny` at 196×644 (fps), in fp32 and under bf16 autocast, with the bf16 depth's deviation from the fp32 depth of the same weights.
 
 Weights are random (speed does not depend on them) unless --tiny names a trained tiny prior (a shipped
 name such as tiny-synth, or a checkpoint). Each figure is the median of --runs timed calls after --warmup
@@ -7,6 +7,7 @@ untimed ones; "network" times the forward pass on a model-input tensor, "infer" 
 DepthPrior.infer recipe on a real KITTI frame (resize, pad, network, un-pad, upsample).
 
     .venv/bin/python eval/bench_prior.py --threads 1 2 --out eval/results/prior_speed.md
+    .venv/bin/python eval/bench_prior.py --models vit_large vit_giant2 --runs 2 --out eval/results/prior_speed_large.md
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def main() -> int:
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="write a markdown table here")
     parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
-    parser.add_argument("--models", nargs="+", default=["tiny", "vit_small"], choices=["tiny", "vit_small"])
+    parser.add_argument("--models", nargs="+", default=["tiny", "vit_small"], choices=["tiny", "vit_small", "vit_large", "vit_giant2"])
     parser.add_argument("--tiny", help="a trained tiny prior (shipped name or checkpoint) instead of random weights")
     args = parser.parse_args()
     image = read_rgb(KITTI_FRAME)
@@ -111,7 +112,7 @@ def main() -> int:
         f"Command: `.venv/bin/python eval/bench_prior.py {' '.join(sys.argv[1:])}`",
         f"Machine: {machine_description()}, torch {torch.__version__}; "
         f"1-minute load average {load_before:.1f} before, {load_after:.1f} after (the machine is shared).",
-        f"Medians of {4 * args.runs} (tiny) / {args.runs} (vit_small) runs after {args.warmup} warm-up; random "
+        f"Medians of {4 * args.runs} (tiny) / {args.runs} (ViT) runs after {args.warmup} warm-up; random "
         "weights; infer = full recipe on the 1242×375 KITTI frame 0000000005.png.",
         "",
         "| model | precision | threads | input H×W | params (M) | network ms | network fps | infer ms | infer fps "
