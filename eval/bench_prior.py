@@ -1,5 +1,6 @@
 """Speed of the depth-normal prior: the ViT presets (S, L, giant2) at 616×1064 (latency, peak memory) and
-`tiny` at 196×644 (fps), in fp32 and under bf16 autocast, with the bf16 depth's deviation from the fp32 depth of the same weights.
+`tiny` at 196×644 (fps), in fp32 and under bf16 autocast, with the bf16 depth's deviation from the fp32
+depth of the same weights.
 
 Weights are random (speed does not depend on them) unless --tiny names a trained tiny prior (a shipped
 name such as tiny-synth, or a checkpoint). Each figure is the median of --runs timed calls after --warmup
@@ -93,7 +94,8 @@ def main() -> int:
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="write a markdown table here")
     parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
-    parser.add_argument("--models", nargs="+", default=["tiny", "vit_small"], choices=["tiny", "vit_small", "vit_large", "vit_giant2"])
+    parser.add_argument("--models", nargs="+", default=["tiny", "vit_small"],
+                        choices=["tiny", "vit_small", "vit_large", "vit_giant2"])
     parser.add_argument("--tiny", help="a trained tiny prior (shipped name or checkpoint) instead of random weights")
     args = parser.parse_args()
     image = read_rgb(KITTI_FRAME)
