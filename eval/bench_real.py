@@ -1,12 +1,15 @@
 """SLAM on the real sequences of ../shared/data/real: KITTI odometry 06 and 01 (frames 0–50, grayscale
 camera 0, monocular) and TUM RGB-D fr1/rpy (first 90 frames; RGB-D mode with the sensor depth as the
-prior, and monocular).
+prior, and monocular), each with its loader's rolling-shutter readout (TUM fr1 0.025 s) as `slam-prior run`
+uses it, and with the --readouts given.
 
-    .venv/bin/python eval/bench_real.py --results eval/results/slam_real.md [--priors tiny-synth]
+    .venv/bin/python eval/bench_real.py --results eval/results/slam_real.md [--priors tiny-synth] \
+        [--readouts 0 0.02 0.025 0.035 0.04]
 
 Per run: ATE RMSE (Sim3-aligned for monocular, no alignment for a metric prior, as the pipeline scores
 them), its ratio to the path length, KITTI t_rel where the path is ≥ 100 m (never for these heads),
-tracking losses, keyframes and the tracking and overall rates. Ground truth is associated by timestamp
+tracking losses, keyframes and the tracking and overall rates (of the second tracking pass where the
+rolling shutter is corrected). Ground truth is associated by timestamp
 by the loaders (TUM: nearest within 0.02 s).
 """
 
@@ -31,9 +34,9 @@ SEQUENCES = (
 )
 
 
-def run_one(folder: Path, options: dict, prior: str, out: Path) -> dict:
-    frames = open_dataset(folder, **options)
-    result = run_pipeline(frames, PipelineOptions(prior=prior, map=False, progress=False), out)
+def run_one(frames, prior: str, readout: float, out: Path) -> dict:
+    options = PipelineOptions(prior=prior, map=False, progress=False, rolling_shutter=readout)
+    result = run_pipeline(frames, options, out)
     t, speed = result.metrics["trajectory"], result.metrics["speed"]
     path = result.summary.ground_truth.path_length()
     return {"frames": len(frames), "path": path, "align": t["align"], "ate": t["ate_rmse"], "t_rel": t["t_rel"],
@@ -44,6 +47,9 @@ def run_one(folder: Path, options: dict, prior: str, out: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--priors", nargs="*", default=[], help="priors run on every sequence besides its own")
+    parser.add_argument("--readouts", type=float, nargs="*", default=[],
+                        help="also run the rolling-shutter sequences (loader readout > 0, TUM fr1) with these "
+                             "readouts (s; 0: no correction)")
     parser.add_argument("--out", type=Path, default=Path("runs/bench_real"))
     parser.add_argument("--results", type=Path, default=Path("eval/results/slam_real.md"))
     args = parser.parse_args(argv)
@@ -52,19 +58,23 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     text = markdown_header("SLAM on real KITTI and TUM RGB-D sequences",
                            "python eval/bench_real.py " + " ".join(sys.argv[1:] if argv is None else argv))
-    text += ("| sequence | prior | frames | path m | alignment | ATE m | ATE / path | t_rel % | lost | keyframes | "
-             "track frames/s | overall frames/s |\n| --- | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: "
-             "| ---: | ---: |\n")
+    text += ("| sequence | prior | rolling-shutter readout s | frames | path m | alignment | ATE m | ATE / path | "
+             "t_rel % | lost | keyframes | track frames/s | overall frames/s |\n| --- | --- | ---: | ---: | ---: | --- "
+             "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")
     for name, folder, options, priors in SEQUENCES:
+        frames = open_dataset(REAL / folder, **options)
+        default = frames.rolling_shutter_readout
+        readouts = dict.fromkeys((default, *args.readouts)) if default > 0 else (default,)
         for prior in dict.fromkeys((*priors, *args.priors)):
-            row = run_one(REAL / folder, options, prior, args.out / f"{Path(folder).name}_{prior}")
-            t_rel = "–" if row["t_rel"] is None else f"{row['t_rel']:.2f}"
-            share = 100 * row["ate"] / max(row["path"], 1e-9)
-            line = (f"| {name} | {prior} | {row['frames']} | {row['path']:.2f} | {row['align']} | {row['ate']:.3f} | "
-                    f"{share:.1f} % | {t_rel} | {row['lost']} | {row['keyframes']} | {row['track_fps']:.1f} | "
-                    f"{row['overall_fps']:.1f} |")
-            text += line + "\n"
-            print(line, flush=True)
+            for readout in readouts:
+                row = run_one(frames, prior, readout, args.out / f"{Path(folder).name}_{prior}_{readout:g}")
+                t_rel = "–" if row["t_rel"] is None else f"{row['t_rel']:.2f}"
+                share = 100 * row["ate"] / max(row["path"], 1e-9)
+                line = (f"| {name} | {prior} | {readout:g} | {row['frames']} | {row['path']:.2f} | {row['align']} | "
+                        f"{row['ate']:.3f} | {share:.1f} % | {t_rel} | {row['lost']} | {row['keyframes']} | "
+                        f"{row['track_fps']:.1f} | {row['overall_fps']:.1f} |")
+                text += line + "\n"
+                print(line, flush=True)
     atomic_write_text(args.results, text)
     print(f"wrote {args.results}")
     return 0

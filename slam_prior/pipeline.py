@@ -28,6 +28,7 @@ from slam_prior.evaluation.plots import plot_segment_errors, plot_top_view
 from slam_prior.evaluation.reconstruction import Views, reconstruction_metrics
 from slam_prior.evaluation.report import odometry_summary, write_json
 from slam_prior.evaluation.trajectory import alignment_for_prior
+from slam_prior.geometry.rolling_shutter import UnrolledFrames, angular_velocities
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import write_kitti, write_tum
 from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_cloud
@@ -301,6 +302,8 @@ class PipelineOptions:
     device: str = "cpu"  # of the depth network
     progress: bool = True
     prefetch: bool = True  # predict the next frame's depth in a background thread while tracking
+    rolling_shutter: float = 0.0  # s, row readout (first to last) of a rolling-shutter camera; > 0: track twice,
+    # the second time on frames corrected for the first pass's rotation rates (geometry/rolling_shutter.py)
 
 
 @dataclass
@@ -358,6 +361,18 @@ class PipelineResult:
     metrics: dict | None
 
 
+def unrolled_by_first_pass(frames: Sequence[Frame], options: PipelineOptions) -> UnrolledFrames:
+    """Track `frames` once (no outputs) and return them corrected for the rolling shutter with the camera's
+    rotation rates along that trajectory (the tracking itself and the depth prior run twice)."""
+    logger.info("rolling shutter (readout %.3f s): a first tracking pass for the rotation rates",
+                options.rolling_shutter)
+    first = run_slam(frames, options.prior, options.slam, seed=options.seed, progress=options.progress,
+                     device=options.device, prefetch=options.prefetch)
+    if first.interrupted:
+        raise KeyboardInterrupt
+    return UnrolledFrames(frames, angular_velocities(first.trajectory), options.rolling_shutter)
+
+
 def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str | Path,
                  extra_settings: dict | None = None) -> PipelineResult:
     """The whole recipe on one sequence; writes the run folder `out_dir`."""
@@ -365,12 +380,14 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     viz = make_visualizer(options.viewer)
     summary = None
     try:
+        if options.rolling_shutter > 0:
+            frames = unrolled_by_first_pass(frames, options)
         summary = run_slam(frames, options.prior, options.slam, out, seed=options.seed,
                            progress=options.progress, visualizer=viz, device=options.device,
                            prefetch=options.prefetch,
                            extra_settings={"map": options.map, "voxel_size": options.voxel_size,
                                            "map_depth": options.map_depth, "mesh_triangles": options.mesh_triangles,
-                                           **(extra_settings or {})})
+                                           "rolling_shutter": options.rolling_shutter, **(extra_settings or {})})
         viz.log_trajectory("estimate", summary.trajectory)
         written = (write_map(summary, frames, options.voxel_size, out, viz, options.map_depth, options.mesh_triangles)
                    if options.map else None)

@@ -175,3 +175,28 @@ def test_the_live_view_grows_by_each_keyframe_prior_depth(sequence_dir):
     summary = run_slam(open_dataset(sequence_dir, kind="kitti"), "gt", SlamConfig(), progress=False, visualizer=spy)
     assert set(summary.result.keyframe_indices) <= set(spy.keyframes)
     assert spy.keyframes == sorted(set(spy.keyframes)) and spy.keyframes[0] == 0
+
+
+def test_a_rolling_shutter_camera_is_tracked_again_on_frames_corrected_by_the_first_pass(sequence_dir, tmp_path,
+                                                                                        monkeypatch):
+    import slam_prior.pipeline as pipeline
+    from slam_prior.geometry.rolling_shutter import UnrolledFrames
+
+    calls = []
+    real_run_slam = pipeline.run_slam
+
+    def spy(frames, *args, **kwargs):
+        summary = real_run_slam(frames, *args, **kwargs)
+        calls.append((frames, summary))
+        return summary
+
+    monkeypatch.setattr(pipeline, "run_slam", spy)
+    out = tmp_path / "run"
+    result = run_pipeline(open_dataset(sequence_dir, kind="kitti"), options(map=False, rolling_shutter=0.004), out)
+    assert len(calls) == 2
+    (first_frames, first), (second_frames, second) = calls
+    assert isinstance(second_frames, UnrolledFrames) and second_frames.frames is first_frames
+    assert second_frames.omegas.shape == (N_FRAMES, 3) and np.abs(second_frames.omegas).max() > 0
+    assert result.summary is second
+    assert yaml.safe_load((out / "config.yaml").read_text())["rolling_shutter"] == 0.004
+    assert result.metrics["trajectory"]["n_poses"] == N_FRAMES

@@ -19,7 +19,8 @@ HELP = "run the metric-prior SLAM pipeline on an image sequence or video"
 # option -> (key of a run's config.yaml, default): the command line wins, then a replayed run, then the default
 RUN_OPTIONS = {"prior": ("prior", "none"), "seed": ("seed", 0), "map": ("map", True), "voxel": ("voxel_size", None),
                "map_depth": ("map_depth", "prior"), "mesh_triangles": ("mesh_triangles", None),
-               "prefetch": ("prefetch", True), "device": ("device", "cpu")}
+               "prefetch": ("prefetch", True), "device": ("device", "cpu"),
+               "rolling_shutter": ("rolling_shutter", None)}
 # option -> SlamConfig field (None: keep the replayed or default config's value)
 SLAM_OPTIONS = {"keyframe_flow": "keyframe_flow", "flow_preset": "flow_preset", "prior_alpha": "prior_alpha",
                 "global_ba": "run_global_ba", "prior_confidence": "prior_confidence"}
@@ -49,6 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="predict the next frame's depth in a thread while the current one is tracked (default "
                            "on), or each frame's when it is tracked")
     slam.add_argument("--device", help="device of the depth network: cpu (default), cuda, cuda:1, mps")
+    slam.add_argument("--rolling-shutter", type=float, metavar="SECONDS",
+                      help="row readout time of a rolling-shutter camera (first row to last): > 0 tracks twice, "
+                           "the second time on frames corrected for the rotation rates of the first; 0 for a "
+                           "global shutter (default: the dataset's, e.g. 0.025 for TUM fr1, else 0)")
     output = parser.add_argument_group("map and view")
     output.add_argument("--map", action=ON_OFF, help="make the TSDF map of the keyframes (default on)")
     output.add_argument("--map-depth", choices=["prior", "multiview", "ba"],
@@ -120,10 +125,13 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from slam_prior.pipeline import PipelineOptions, run_pipeline
 
+    readout = args.rolling_shutter if args.rolling_shutter is not None else dataset.rolling_shutter_readout
+    if readout < 0:
+        raise SlamPriorError(f"--rolling-shutter must be ≥ 0 seconds, got {readout}")
     options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=args.map,
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device,
                               prefetch=args.prefetch, map_depth=args.map_depth,
-                              mesh_triangles=args.mesh_triangles)
+                              mesh_triangles=args.mesh_triangles, rolling_shutter=readout)
     result = run_pipeline(dataset, options, args.out,
                           extra_settings={"dataset": dataset_settings(args), "prefetch": options.prefetch,
                                           "device": options.device})

@@ -37,6 +37,7 @@ class FrameSequence(Sequence):
 
     name: str = "frames"
     intrinsics: Pinhole
+    rolling_shutter_readout: float = 0.0  # s from the first image row to the last; 0 for a global shutter
 
     def __getitem__(self, index: int) -> Frame:  # type: ignore[override]
         if isinstance(index, slice):
@@ -108,6 +109,10 @@ class SequenceView(FrameSequence):
 
     def _load(self, index: int) -> Frame:
         return self.base[self.indices[index]]
+
+    @property
+    def rolling_shutter_readout(self) -> float:
+        return self.base.rolling_shutter_readout
 
     def __getattr__(self, attr):  # loader-specific attributes (ground truth, paths) of the base
         if attr == "base":

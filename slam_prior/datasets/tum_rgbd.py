@@ -36,6 +36,12 @@ TUM_DISTORTION = {
     "fr3": (),
 }
 
+# Row readout time (s, first row to last) of the rolling-shutter RGB cameras: fr1 calibrated on its rpy
+# head (eval/results/rolling_shutter.md: RGB-D ATE 5.4 → 1.5 cm, monocular 1.9 → 0.6 cm at 0.025 s; 0.02
+# and 0.03 s nearly as good, 0.04 s worse); the others are not measured here and default to a global
+# shutter (`--rolling-shutter` sets any camera's).
+TUM_ROLLING_SHUTTER = {"fr1": 0.025}
+
 
 def read_file_list(path: Path) -> tuple[np.ndarray, list[str]]:
     """A TUM list file (`timestamp filename` rows, '#' comments) -> (timestamps, relative paths)."""
@@ -105,6 +111,7 @@ class TumRgbd(FrameSequence):
             raise SlamPriorError(
                 f"{self.root}: unknown TUM camera {camera!r}; pass camera fr1|fr2|fr3 or --fx --fy --cx --cy"
             )
+        self.rolling_shutter_readout = TUM_ROLLING_SHUTTER.get(camera, 0.0)
         return Pinhole(*TUM_CAMERAS[camera], width=width, height=height, dist=TUM_DISTORTION[camera])
 
     def __len__(self) -> int:

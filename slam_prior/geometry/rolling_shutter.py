@@ -1,0 +1,93 @@
+"""Rolling-shutter correction for rotation: every image row is warped to the camera orientation at the
+middle row's time, so that the tracker sees a global-shutter image.
+
+A rolling-shutter sensor exposes row v at t_mid + (v − H/2) / H · readout (readout: seconds from the first
+row to the last). Under a camera-frame angular velocity ω (rad/s) a direction d seen at t_mid is seen at
+row time t in direction exp(−[ω]× t) d, so the corrected pixel x reads the captured image at
+K exp(−[ω]× t_v) K⁻¹ x, with t_v the time of x's own row (exact for rotation; the translation within one
+readout is neglected). Written by hand: OpenCV and Open3D have no rolling-shutter model.
+
+The angular velocities come from a tracked trajectory (central differences), so a run corrects its frames
+after a first tracking pass; see `pipeline.run_pipeline`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pypose as pp
+import torch
+
+from slam_prior.camera import Pinhole
+from slam_prior.types import Frame, Trajectory
+
+
+def _so3_exp(rotvecs: np.ndarray) -> np.ndarray:
+    """(N, 3) rotation vectors (rad) → (N, 3, 3) rotation matrices."""
+    return pp.so3(torch.from_numpy(np.ascontiguousarray(rotvecs, dtype=np.float64))).Exp().matrix().numpy()
+
+
+def _so3_log(rotations: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices → (N, 3) rotation vectors (rad)."""
+    so3 = pp.mat2SO3(torch.from_numpy(np.ascontiguousarray(rotations, dtype=np.float64)), check=False)
+    return so3.Log().tensor().numpy()
+
+
+def angular_velocities(trajectory: Trajectory) -> np.ndarray:
+    """(N, 3) camera-frame angular velocity (rad/s) at each pose of a camera-to-world trajectory: central
+    differences over the neighbouring poses (one-sided at the ends; zeros for a single pose)."""
+    n = len(trajectory)
+    if n < 2:
+        return np.zeros((n, 3))
+    before = np.maximum(np.arange(n) - 1, 0)
+    after = np.minimum(np.arange(n) + 1, n - 1)
+    poses, stamps = trajectory.poses, trajectory.timestamps
+    relative = np.linalg.inv(poses[before])[:, :3, :3] @ poses[after][:, :3, :3]
+    dt = np.maximum(stamps[after] - stamps[before], 1e-9)
+    return _so3_log(relative) / dt[:, None]
+
+
+def unrolling_maps(camera: Pinhole, omega: np.ndarray, readout: float) -> tuple[np.ndarray, np.ndarray]:
+    """cv2.remap maps (float32 H×W each) that take a rolling-shutter image to the middle row's orientation."""
+    h, w = camera.height, camera.width
+    times = (np.arange(h) - h / 2) / h * readout
+    k = np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
+    homographies = k @ _so3_exp(-np.outer(times, omega)) @ np.linalg.inv(k)  # one per row, H×3×3
+    u = np.arange(w, dtype=np.float64)
+    pixels = np.stack([np.broadcast_to(u, (h, w)), np.broadcast_to(np.arange(h, dtype=np.float64)[:, None], (h, w)),
+                       np.ones((h, w))], axis=1)  # H×3×W
+    source = homographies @ pixels
+    return (source[:, 0] / source[:, 2]).astype(np.float32), (source[:, 1] / source[:, 2]).astype(np.float32)
+
+
+def unroll_frame(frame: Frame, omega: np.ndarray, readout: float) -> Frame:
+    """The frame with its image (bilinear) and ground-truth depth (nearest) corrected for a camera-frame
+    angular velocity `omega` (rad/s) and a row readout time `readout` (s); other fields unchanged."""
+    if readout == 0 or not np.any(omega):
+        return frame
+    map_x, map_y = unrolling_maps(frame.intrinsics, np.asarray(omega, dtype=np.float64), readout)
+    rgb = cv2.remap(frame.rgb, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    depth = frame.gt_depth
+    if depth is not None:
+        depth = cv2.remap(depth, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return replace(frame, rgb=rgb, gt_depth=depth)
+
+
+class UnrolledFrames(Sequence):
+    """A frame sequence whose frames are corrected, as they are read, for the angular velocities of a
+    trajectory tracked on them (one row per frame, in order)."""
+
+    def __init__(self, frames: Sequence[Frame], omegas: np.ndarray, readout: float) -> None:
+        self.frames, self.omegas, self.readout = frames, np.asarray(omegas), float(readout)
+        self.gt_mesh_path = getattr(frames, "gt_mesh_path", None)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, n):
+        if isinstance(n, slice):
+            return [self[i] for i in range(*n.indices(len(self)))]
+        return unroll_frame(self.frames[n], self.omegas[n], self.readout)

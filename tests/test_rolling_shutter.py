@@ -1,0 +1,89 @@
+"""Rolling-shutter correction: rotation rates of a trajectory, the row warps, and a simulated
+rolling-shutter image corrected back to its global-shutter original."""
+
+import numpy as np
+import pytest
+
+from slam_prior.camera import Pinhole
+from slam_prior.geometry.rolling_shutter import UnrolledFrames, angular_velocities, unroll_frame, unrolling_maps
+from slam_prior.types import Frame, Trajectory
+
+CAM = Pinhole(300.0, 300.0, 159.5, 119.5, 320, 240)
+
+
+def rotation(rotvec):
+    """Rodrigues' formula, written out here so that the test does not reuse the module's exponential."""
+    theta = np.linalg.norm(rotvec)
+    if theta == 0:
+        return np.eye(3)
+    k = np.array([[0, -rotvec[2], rotvec[1]], [rotvec[2], 0, -rotvec[0]], [-rotvec[1], rotvec[0], 0]]) / theta
+    return np.eye(3) + np.sin(theta) * k + (1 - np.cos(theta)) * k @ k
+
+
+def test_constant_rotation_rate_is_recovered_at_every_pose():
+    omega = np.array([0.3, -1.2, 0.5])  # rad/s in the camera frame
+    stamps = np.cumsum(np.r_[0.0, np.random.default_rng(0).uniform(0.02, 0.04, 9)])
+    poses = np.tile(np.eye(4), (10, 1, 1))
+    for i, t in enumerate(stamps):
+        poses[i, :3, :3] = rotation(omega * t)  # T_wc(t) = exp(ω t): body rates ω
+        poses[i, :3, 3] = [0.1 * t, 0.0, -0.2 * t]
+    np.testing.assert_allclose(angular_velocities(Trajectory(stamps, poses)), np.tile(omega, (10, 1)), atol=1e-9)
+
+
+def test_maps_are_the_identity_on_the_middle_row_and_a_rotation_elsewhere():
+    omega, readout = np.array([0.0, 2.0, 0.0]), 0.03
+    map_x, map_y = unrolling_maps(CAM, omega, readout)
+    u = np.arange(CAM.width)
+    np.testing.assert_allclose(map_x[CAM.height // 2], u, atol=1e-4)
+    row = 10
+    t = (row - CAM.height / 2) / CAM.height * readout
+    k = np.array([[CAM.fx, 0, CAM.cx], [0, CAM.fy, CAM.cy], [0, 0, 1]])
+    source = k @ rotation(-omega * t) @ np.linalg.inv(k) @ np.stack([u, np.full(CAM.width, row), np.ones(CAM.width)])
+    np.testing.assert_allclose(map_x[row], source[0] / source[2], atol=1e-3)
+    np.testing.assert_allclose(map_y[row], source[1] / source[2], atol=1e-3)
+
+
+def textured_image(rng):
+    import cv2
+
+    noise = rng.uniform(0, 255, (CAM.height // 8, CAM.width // 8, 3)).astype(np.float32)
+    return cv2.resize(noise, (CAM.width, CAM.height), interpolation=cv2.INTER_CUBIC).clip(0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("omega", [[0.0, 3.0, 0.0], [1.5, 0.0, 2.0]])
+def test_a_simulated_rolling_shutter_image_is_corrected_to_the_global_shutter_one(omega):
+    import cv2
+
+    omega, readout = np.array(omega), 0.03
+    rng = np.random.default_rng(1)
+    global_shutter = textured_image(rng)
+    # capture: row v sees the scene at its own time, i.e. the global-shutter image rotated by +ω t_v
+    k = np.array([[CAM.fx, 0, CAM.cx], [0, CAM.fy, CAM.cy], [0, 0, 1]])
+    map_x = np.empty((CAM.height, CAM.width), np.float32)
+    map_y = np.empty_like(map_x)
+    u = np.arange(CAM.width)
+    for v in range(CAM.height):
+        t = (v - CAM.height / 2) / CAM.height * readout
+        p = k @ rotation(omega * t) @ np.linalg.inv(k) @ np.stack([u, np.full(CAM.width, v), np.ones(CAM.width)])
+        map_x[v], map_y[v] = p[0] / p[2], p[1] / p[2]
+    captured = cv2.remap(global_shutter, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    frame = Frame(0, 0.0, captured, CAM, gt_depth=np.full((CAM.height, CAM.width), 2.0, np.float32))
+    corrected = unroll_frame(frame, omega, readout)
+    inner = (slice(30, -30), slice(30, -30))
+
+    def error(image):
+        return np.abs(image[inner].astype(float) - global_shutter[inner].astype(float)).mean()
+
+    assert error(corrected.rgb) < 0.2 * error(captured)
+    assert corrected.gt_depth.shape == frame.gt_depth.shape and corrected.gt_depth[inner].min() == 2.0
+    assert unroll_frame(frame, omega, 0.0) is frame  # a global shutter: nothing to do
+
+
+def test_unrolled_frames_read_lazily_with_one_rate_per_frame():
+    frames = [Frame(i, 0.1 * i, textured_image(np.random.default_rng(i)), CAM) for i in range(3)]
+    omegas = np.array([[0.0, 0.0, 0.0], [0.0, 2.0, 0.0], [1.0, 0.0, 0.0]])
+    view = UnrolledFrames(frames, omegas, 0.03)
+    assert len(view) == 3
+    assert view[0] is frames[0]  # no rotation: the frame itself
+    np.testing.assert_array_equal(view[1].rgb, unroll_frame(frames[1], omegas[1], 0.03).rgb)
+    assert [f.index for f in view[1:]] == [1, 2]
