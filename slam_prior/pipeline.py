@@ -361,33 +361,34 @@ class PipelineResult:
     metrics: dict | None
 
 
-def unrolled_by_first_pass(frames: Sequence[Frame], options: PipelineOptions) -> UnrolledFrames:
-    """Track `frames` once (no outputs) and return them corrected for the rolling shutter with the camera's
-    rotation rates along that trajectory (the tracking itself and the depth prior run twice)."""
-    logger.info("rolling shutter (readout %.3f s): a first tracking pass for the rotation rates",
-                options.rolling_shutter)
-    first = run_slam(frames, options.prior, options.slam, seed=options.seed, progress=options.progress,
-                     device=options.device, prefetch=options.prefetch)
-    if first.interrupted:
-        raise KeyboardInterrupt
-    return UnrolledFrames(frames, angular_velocities(first.trajectory), options.rolling_shutter)
-
-
 def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str | Path,
                  extra_settings: dict | None = None) -> PipelineResult:
     """The whole recipe on one sequence; writes the run folder `out_dir`."""
     out = Path(out_dir)
     viz = make_visualizer(options.viewer)
     summary = None
+    settings = {"map": options.map, "voxel_size": options.voxel_size, "map_depth": options.map_depth,
+                "mesh_triangles": options.mesh_triangles, **(extra_settings or {})}
+
+    def track(frames, readout: float, visualizer: Visualizer | None) -> RunSummary:
+        return run_slam(frames, options.prior, options.slam, out, seed=options.seed, progress=options.progress,
+                        visualizer=visualizer, device=options.device, prefetch=options.prefetch,
+                        extra_settings={**settings, "rolling_shutter": readout})
+
     try:
         if options.rolling_shutter > 0:
-            frames = unrolled_by_first_pass(frames, options)
-        summary = run_slam(frames, options.prior, options.slam, out, seed=options.seed,
-                           progress=options.progress, visualizer=viz, device=options.device,
-                           prefetch=options.prefetch,
-                           extra_settings={"map": options.map, "voxel_size": options.voxel_size,
-                                           "map_depth": options.map_depth, "mesh_triangles": options.mesh_triangles,
-                                           "rolling_shutter": options.rolling_shutter, **(extra_settings or {})})
+            # a first pass for the rotation rates; its (uncorrected) run folder stays if it is interrupted
+            logger.info("rolling shutter (readout %.3f s): a first tracking pass for the rotation rates",
+                        options.rolling_shutter)
+            first = track(frames, 0.0, None)
+            if first.interrupted:
+                summary = first
+            else:
+                if first.keyframe_priors is not None:
+                    first.keyframe_priors.close()
+                frames = UnrolledFrames(frames, angular_velocities(first.trajectory), options.rolling_shutter)
+        if summary is None:
+            summary = track(frames, options.rolling_shutter, viz)
         viz.log_trajectory("estimate", summary.trajectory)
         written = (write_map(summary, frames, options.voxel_size, out, viz, options.map_depth, options.mesh_triangles)
                    if options.map else None)

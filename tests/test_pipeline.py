@@ -200,3 +200,13 @@ def test_a_rolling_shutter_camera_is_tracked_again_on_frames_corrected_by_the_fi
     assert result.summary is second
     assert yaml.safe_load((out / "config.yaml").read_text())["rolling_shutter"] == 0.004
     assert result.metrics["trajectory"]["n_poses"] == N_FRAMES
+
+
+def test_an_interrupted_first_rolling_shutter_pass_keeps_what_it_tracked(sequence_dir, tmp_path):
+    frames = InterruptAfter(open_dataset(sequence_dir, kind="kitti"), 6)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        run_pipeline(frames, options(map=False, rolling_shutter=0.004), out)
+    assert len(read_kitti(out / "trajectory_kitti.txt")) == 6
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    assert config["interrupted"] is True and config["rolling_shutter"] == 0.0  # the uncorrected first pass

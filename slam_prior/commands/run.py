@@ -128,6 +128,8 @@ def run(args: argparse.Namespace) -> int:
     readout = args.rolling_shutter if args.rolling_shutter is not None else dataset.rolling_shutter_readout
     if readout < 0:
         raise SlamPriorError(f"--rolling-shutter must be ≥ 0 seconds, got {readout}")
+    if readout > 0:
+        print(f"rolling shutter: readout {readout:g} s, corrected in a second tracking pass (--rolling-shutter 0: off)")
     options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=args.map,
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device,
                               prefetch=args.prefetch, map_depth=args.map_depth,
