@@ -370,17 +370,18 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     settings = {"map": options.map, "voxel_size": options.voxel_size, "map_depth": options.map_depth,
                 "mesh_triangles": options.mesh_triangles, **(extra_settings or {})}
 
-    def track(frames, readout: float, visualizer: Visualizer | None) -> RunSummary:
+    def track(frames, corrected: bool, visualizer: Visualizer | None) -> RunSummary:
         return run_slam(frames, options.prior, options.slam, out, seed=options.seed, progress=options.progress,
                         visualizer=visualizer, device=options.device, prefetch=options.prefetch,
-                        extra_settings={**settings, "rolling_shutter": readout})
+                        extra_settings={**settings, "rolling_shutter": options.rolling_shutter,
+                                        "rolling_shutter_corrected": corrected})
 
     try:
         if options.rolling_shutter > 0:
             # a first pass for the rotation rates; its (uncorrected) run folder stays if it is interrupted
             logger.info("rolling shutter (readout %.3f s): a first tracking pass for the rotation rates",
                         options.rolling_shutter)
-            first = track(frames, 0.0, None)
+            first = track(frames, False, None)
             if first.interrupted:
                 summary = first
             else:
@@ -388,7 +389,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
                     first.keyframe_priors.close()
                 frames = UnrolledFrames(frames, angular_velocities(first.trajectory), options.rolling_shutter)
         if summary is None:
-            summary = track(frames, options.rolling_shutter, viz)
+            summary = track(frames, options.rolling_shutter > 0, viz)
         viz.log_trajectory("estimate", summary.trajectory)
         written = (write_map(summary, frames, options.voxel_size, out, viz, options.map_depth, options.mesh_triangles)
                    if options.map else None)

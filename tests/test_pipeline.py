@@ -198,7 +198,8 @@ def test_a_rolling_shutter_camera_is_tracked_again_on_frames_corrected_by_the_fi
     assert isinstance(second_frames, UnrolledFrames) and second_frames.frames is first_frames
     assert second_frames.omegas.shape == (N_FRAMES, 3) and np.abs(second_frames.omegas).max() > 0
     assert result.summary is second
-    assert yaml.safe_load((out / "config.yaml").read_text())["rolling_shutter"] == 0.004
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    assert config["rolling_shutter"] == 0.004 and config["rolling_shutter_corrected"] is True
     assert result.metrics["trajectory"]["n_poses"] == N_FRAMES
 
 
@@ -209,4 +210,5 @@ def test_an_interrupted_first_rolling_shutter_pass_keeps_what_it_tracked(sequenc
         run_pipeline(frames, options(map=False, rolling_shutter=0.004), out)
     assert len(read_kitti(out / "trajectory_kitti.txt")) == 6
     config = yaml.safe_load((out / "config.yaml").read_text())
-    assert config["interrupted"] is True and config["rolling_shutter"] == 0.0  # the uncorrected first pass
+    assert config["interrupted"] is True and config["rolling_shutter"] == 0.004  # replayed with the correction
+    assert config["rolling_shutter_corrected"] is False  # this trajectory is the first pass's

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from slam_prior.camera import Pinhole
+from slam_prior.errors import SlamPriorError
 from slam_prior.geometry.rolling_shutter import UnrolledFrames, angular_velocities, unroll_frame, unrolling_maps
 from slam_prior.types import Frame, Trajectory
 
@@ -23,11 +24,26 @@ def rotation(rotvec):
 def test_constant_rotation_rate_is_recovered_at_every_pose():
     omega = np.array([0.3, -1.2, 0.5])  # rad/s in the camera frame
     stamps = np.cumsum(np.r_[0.0, np.random.default_rng(0).uniform(0.02, 0.04, 9)])
+    start = rotation(np.array([0.4, 1.1, -0.7]))  # not the identity: world- and camera-frame rates differ
     poses = np.tile(np.eye(4), (10, 1, 1))
     for i, t in enumerate(stamps):
-        poses[i, :3, :3] = rotation(omega * t)  # T_wc(t) = exp(ω t): body rates ω
+        poses[i, :3, :3] = start @ rotation(omega * t)  # R_wc(t) = R0 exp(ω t): camera-frame rates ω
         poses[i, :3, 3] = [0.1 * t, 0.0, -0.2 * t]
     np.testing.assert_allclose(angular_velocities(Trajectory(stamps, poses)), np.tile(omega, (10, 1)), atol=1e-9)
+
+
+def test_a_restart_jump_or_repeated_timestamps_give_no_rate():
+    stamps = np.array([0.0, 0.033, 0.066, 0.066, 0.1])
+    poses = np.tile(np.eye(4), (5, 1, 1))
+    poses[2:, :3, :3] = rotation(np.array([0.0, 1.0, 0.0]))  # a 57° jump between two frames: a restart
+    rates = angular_velocities(Trajectory(stamps, poses))
+    assert np.all(np.linalg.norm(rates, axis=1) <= 10.0)
+    assert not np.any(rates[3])  # its neighbours share a timestamp
+
+
+def test_one_rate_per_frame_is_required():
+    with pytest.raises(SlamPriorError, match="rotation rates"):
+        UnrolledFrames([Frame(0, 0.0, np.zeros((240, 320, 3), np.uint8), CAM)] * 3, np.zeros((2, 3)), 0.03)
 
 
 def test_maps_are_the_identity_on_the_middle_row_and_a_rotation_elsewhere():

@@ -125,8 +125,10 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from slam_prior.pipeline import PipelineOptions, run_pipeline
 
-    readout = args.rolling_shutter if args.rolling_shutter is not None else dataset.rolling_shutter_readout
-    if readout < 0:
+    readout = args.rolling_shutter
+    if readout is None:  # a replayed run from before the option corrected nothing
+        readout = dataset.rolling_shutter_readout if args.config is None else 0.0
+    if not readout >= 0:
         raise SlamPriorError(f"--rolling-shutter must be ≥ 0 seconds, got {readout}")
     if readout > 0:
         print(f"rolling shutter: readout {readout:g} s, corrected in a second tracking pass (--rolling-shutter 0: off)")

@@ -2,10 +2,12 @@
 middle row's time, so that the tracker sees a global-shutter image.
 
 A rolling-shutter sensor exposes row v at t_mid + (v − H/2) / H · readout (readout: seconds from the first
-row to the last). Under a camera-frame angular velocity ω (rad/s) a direction d seen at t_mid is seen at
-row time t in direction exp(−[ω]× t) d, so the corrected pixel x reads the captured image at
-K exp(−[ω]× t_v) K⁻¹ x, with t_v the time of x's own row (exact for rotation; the translation within one
-readout is neglected). Written by hand: OpenCV and Open3D have no rolling-shutter model.
+row to the last; the frame's timestamp is taken as the middle row's time). Under a camera-frame angular
+velocity ω (rad/s) a direction d seen at t_mid is seen at row time t in direction exp(−[ω]× t) d, so the
+corrected pixel x reads the captured image at K exp(−[ω]× t_v) K⁻¹ x, with t_v the time of x's own row —
+first order in the row offset (the source row's time is taken as the target row's: ~1 ms off at 3 rad/s on
+TUM fr1), and the translation within one readout is neglected. Written by hand: OpenCV and Open3D have no
+rolling-shutter model.
 
 The angular velocities come from a tracked trajectory (central differences), so a run corrects its frames
 after a first tracking pass; see `pipeline.run_pipeline`.
@@ -22,7 +24,10 @@ import pypose as pp
 import torch
 
 from slam_prior.camera import Pinhole
+from slam_prior.errors import SlamPriorError
 from slam_prior.types import Frame, Trajectory
+
+MAX_RATE = 10.0  # rad/s (~570°/s); larger rates come from a tracking restart, not from the camera
 
 
 def _so3_exp(rotvecs: np.ndarray) -> np.ndarray:
@@ -38,7 +43,8 @@ def _so3_log(rotations: np.ndarray) -> np.ndarray:
 
 def angular_velocities(trajectory: Trajectory) -> np.ndarray:
     """(N, 3) camera-frame angular velocity (rad/s) at each pose of a camera-to-world trajectory: central
-    differences over the neighbouring poses (one-sided at the ends; zeros for a single pose)."""
+    differences over the neighbouring poses (one-sided at the ends; zeros for a single pose). Rates above
+    MAX_RATE (a relocalised or restarted segment's jump) and those of equal timestamps are set to zero."""
     n = len(trajectory)
     if n < 2:
         return np.zeros((n, 3))
@@ -46,15 +52,17 @@ def angular_velocities(trajectory: Trajectory) -> np.ndarray:
     after = np.minimum(np.arange(n) + 1, n - 1)
     poses, stamps = trajectory.poses, trajectory.timestamps
     relative = np.linalg.inv(poses[before])[:, :3, :3] @ poses[after][:, :3, :3]
-    dt = np.maximum(stamps[after] - stamps[before], 1e-9)
-    return _so3_log(relative) / dt[:, None]
+    dt = stamps[after] - stamps[before]
+    rates = _so3_log(relative) / np.where(dt > 1e-6, dt, np.inf)[:, None]
+    rates[np.linalg.norm(rates, axis=1) > MAX_RATE] = 0.0
+    return rates
 
 
 def unrolling_maps(camera: Pinhole, omega: np.ndarray, readout: float) -> tuple[np.ndarray, np.ndarray]:
     """cv2.remap maps (float32 H×W each) that take a rolling-shutter image to the middle row's orientation."""
     h, w = camera.height, camera.width
     times = (np.arange(h) - h / 2) / h * readout
-    k = np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
+    k = camera.K
     homographies = k @ _so3_exp(-np.outer(times, omega)) @ np.linalg.inv(k)  # one per row, H×3×3
     u = np.arange(w, dtype=np.float64)
     pixels = np.stack([np.broadcast_to(u, (h, w)), np.broadcast_to(np.arange(h, dtype=np.float64)[:, None], (h, w)),
@@ -81,6 +89,9 @@ class UnrolledFrames(Sequence):
     trajectory tracked on them (one row per frame, in order)."""
 
     def __init__(self, frames: Sequence[Frame], omegas: np.ndarray, readout: float) -> None:
+        if len(omegas) != len(frames):
+            raise SlamPriorError(f"rolling shutter: {len(omegas)} rotation rates for {len(frames)} frames; the first "
+                                 "pass must track every frame")
         self.frames, self.omegas, self.readout = frames, np.asarray(omegas), float(readout)
         self.gt_mesh_path = getattr(frames, "gt_mesh_path", None)
 
