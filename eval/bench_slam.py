@@ -155,10 +155,10 @@ def main() -> int:
     args.load_start = os.getloadavg()[0]
     torch.set_num_threads(args.threads)
     runs, paths, windows, speed = [], {}, [], None
+    default_alpha = SlamConfig().prior_alpha
     for seed in args.seeds:
         frame_list, gt = render(seed, args.frames)
         paths[seed] = gt.path_length()
-        default_alpha = SlamConfig().prior_alpha
         variants = [(mode, mode, True, default_alpha) for mode in args.modes]
         if args.without_confidence:  # network priors once more with the prior weighted alike everywhere
             variants += [(f"{mode} (no confidence)", mode, False, default_alpha)

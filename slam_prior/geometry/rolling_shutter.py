@@ -64,9 +64,8 @@ def unrolling_maps(camera: Pinhole, omega: np.ndarray, readout: float) -> tuple[
     times = (np.arange(h) - h / 2) / h * readout
     k = camera.K
     homographies = k @ _so3_exp(-np.outer(times, omega)) @ np.linalg.inv(k)  # one per row, H×3×3
-    u = np.arange(w, dtype=np.float64)
-    pixels = np.stack([np.broadcast_to(u, (h, w)), np.broadcast_to(np.arange(h, dtype=np.float64)[:, None], (h, w)),
-                       np.ones((h, w))], axis=1)  # H×3×W
+    uv = camera.pixel_grid()
+    pixels = np.stack([uv[..., 0], uv[..., 1], np.ones((h, w))], axis=1)  # H×3×W
     source = homographies @ pixels
     return (source[:, 0] / source[:, 2]).astype(np.float32), (source[:, 1] / source[:, 2]).astype(np.float32)
 
