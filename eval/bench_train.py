@@ -41,6 +41,8 @@ def worker(args: argparse.Namespace) -> None:
                    cstm_mode="label", val_clips=1, workers=args.workers, seed=0)
     if "precision" in fields:
         options["precision"] = args.precision
+    if args.compile_losses:
+        options["compile_losses"] = True
     trainer = Trainer(TrainSettings(**options))
     loader = iter(trainer._loader())
     for _ in range(2):
@@ -64,12 +66,15 @@ def worker(args: argparse.Namespace) -> None:
     print("RESULT " + json.dumps(result))
 
 
-def run_variant(tree: Path, args: argparse.Namespace, precision: str, workers: int, profile: bool) -> dict:
+def run_variant(tree: Path, args: argparse.Namespace, precision: str, workers: int, compiled: bool,
+                profile: bool) -> dict:
     command = [sys.executable, str(Path(__file__).resolve()), "worker", "--shards", args.shards,
                "--threads", str(args.threads), "--steps", str(args.steps), "--precision", precision,
                "--workers", str(workers)]
     if profile:
         command.append("--profile")
+    if compiled:
+        command.append("--compile-losses")
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS=str(args.threads))
     out = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True, check=True).stdout
     return json.loads(next(line for line in out.splitlines() if line.startswith("RESULT "))[7:])
@@ -87,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--precision", default="auto", help="(worker) precision of the trainer, if it has one")
     parser.add_argument("--workers", type=int, default=0, help="(worker) data loader processes")
     parser.add_argument("--profile", action="store_true", help="(worker) also profile one step")
+    parser.add_argument("--compile-losses", action="store_true", help="(worker) losses through torch.compile")
     parser.add_argument("--out", type=Path, default=Path("eval/results/train_throughput.md"))
     args = parser.parse_args(argv)
     args.shards = str(Path(args.shards).resolve())  # the variants run in their own checkouts
@@ -97,17 +103,19 @@ def main(argv: list[str] | None = None) -> int:
     from slam_prior.evaluation.report import markdown_header
     from slam_prior.io.atomic import atomic_write_text
 
-    # (name, tree, precision, loader worker processes); the training script runs one loader worker
-    variants = [("this tree, bf16 autocast", ROOT, "bf16", 0), ("this tree, fp32", ROOT, "fp32", 0),
-                ("this tree, bf16 autocast, 1 loader worker", ROOT, "bf16", 1)]
+    # (name, tree, precision, loader worker processes, compiled losses); the training script runs one loader
+    # worker and compiles the losses
+    variants = [("this tree, bf16 autocast", ROOT, "bf16", 0, False), ("this tree, fp32", ROOT, "fp32", 0, False),
+                ("this tree, bf16 autocast, 1 loader worker", ROOT, "bf16", 1, False),
+                ("this tree, bf16 autocast, compiled losses", ROOT, "bf16", 0, True)]
     for tree in reversed(args.compare):  # "auto" is bf16 where the checkout's trainer has a precision setting
-        variants.insert(0, (f"{tree.name}", tree, "auto", 0))
+        variants.insert(0, (f"{tree.name}", tree, "auto", 0, False))
     samples = {name: [] for name, *_ in variants}
     profiles = {}
     load = []
     for run in range(args.runs):
-        for name, tree, precision, workers in variants:
-            result = run_variant(tree, args, precision, workers, profile=run == 0 and workers == 0)
+        for name, tree, precision, workers, compiled in variants:
+            result = run_variant(tree, args, precision, workers, compiled, profile=run == 0 and workers == 0)
             samples[name].append(result["samples_per_s"])
             if "top_ops" in result:
                 profiles[name] = result

@@ -38,7 +38,7 @@ def split_folder(shards: Path, folder: Path, clips: list[dict], index: dict) -> 
     return folder
 
 
-def train_all(train_dir: Path, work: Path, steps: int) -> None:
+def train_all(train_dir: Path, work: Path, steps: int, init_encoder: Path | None) -> None:
     procs = []
     for mode in MODES:
         out = work / f"run_{mode}"
@@ -48,6 +48,8 @@ def train_all(train_dir: Path, work: Path, steps: int) -> None:
                    "--out", str(out), "--steps", str(steps), "--batch-size", "4", "--crop", "112", "168",
                    "--cstm", mode, "--lr", "3e-4", "--warmup", "100", "--val-clips", "4", "--val-every",
                    str(steps), "--save-every", "200", "--log-every", "50", "--seed", "0"]
+        if init_encoder is not None:
+            command += ["--init-encoder", str(init_encoder)]
         env = dict(os.environ, OMP_NUM_THREADS="1")
         log = open(work / f"train_{mode}.log", "w")  # noqa: SIM115 (kept open while the process runs)
         procs.append(subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT))
@@ -76,6 +78,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--train-clips", type=int, default=400)
     parser.add_argument("--test-clips", type=int, default=30, help="per side of the training band")
+    parser.add_argument("--test-shards", type=Path,
+                        help="shards of other seeds to test on (default: the last clips of --shards)")
+    parser.add_argument("--init-encoder", type=Path, metavar="CKPT",
+                        help="start all three runs from this checkpoint's encoder under the same fresh decoder")
     parser.add_argument("--out", type=Path, default=Path("eval/results/cstm_ablation.md"))
     args = parser.parse_args(argv)
     command = shlex.join(["python", "eval/cstm_ablation.py", *(sys.argv[1:] if argv is None else argv)])
@@ -85,27 +91,33 @@ def main(argv: list[str] | None = None) -> int:
     from slam_prior.train.data import read_index
 
     index = json.loads((args.shards / "index.json").read_text())
+    test_shards = args.test_shards or args.shards
+    test_index = json.loads((test_shards / "index.json").read_text())
     low, high = FOCAL_BAND
     inside = [c for c in index["clips"] if low <= c["fx"] <= high][: args.train_clips]
-    below = [c for c in index["clips"] if c["fx"] < low][-args.test_clips :]
-    above = [c for c in index["clips"] if c["fx"] > high][-args.test_clips :]
+    within = [c for c in test_index["clips"] if low <= c["fx"] <= high][-args.test_clips :]
+    below = [c for c in test_index["clips"] if c["fx"] < low][-args.test_clips :]
+    above = [c for c in test_index["clips"] if c["fx"] > high][-args.test_clips :]
     args.work.mkdir(parents=True, exist_ok=True)
     train_dir = split_folder(args.shards, args.work / "train", inside, index)
-    train_all(train_dir, args.work, args.steps)
-    tests = {"focal < 400 px": below, "focal > 1100 px": above}
+    train_all(train_dir, args.work, args.steps, args.init_encoder)
+    tests = {"focal < 400 px": below, "focal 400–1100 px": within, "focal > 1100 px": above}
     rows = []
     for mode in MODES:
         row = {"mode": mode}
         for name, clips in tests.items():
-            folder = split_folder(args.shards, args.work / f"test_{len(rows)}_{name[6]}", clips, index)
+            folder = split_folder(test_shards, args.work / f"test_{len(rows)}_{name[6]}", clips, test_index)
             row[name] = evaluate(args.work / f"run_{mode}", read_index(folder), mode)
         rows.append(row)
     names = {"none": "without CSTM", "image": "CSTM_image", "label": "CSTM_label"}
     text = markdown_header("CSTM ablation (tiny, synthetic, zero-shot on unseen focal lengths)", command)
+    start = (f"the ViT encoder of {args.init_encoder} under the same fresh decoder (as the paper starts every "
+             "run from one pre-trained ViT)" if args.init_encoder else "the same fresh weights")
     text += (f"Training: {len(inside)} clips × {index['frames_per_clip']} frames with focal {low:.0f}–{high:.0f} px "
              f"(driving and indoor, three aspect ratios), {args.steps} steps, batch 4, crop 112×168, one thread per "
-             f"run, the three runs side by side. Test: {len(below)} + {len(above)} clips of other scenes with focal "
-             f"below / above that band. Metric depth, no alignment, means over images. The paper (KITTI, full "
+             f"run, the three runs side by side, each from {start}. Test: {len(below)} / {len(within)} / "
+             f"{len(above)} clips of {'other seeds' if args.test_shards else 'other scenes'} with focal below / "
+             "inside / above that band. Metric depth, no alignment, means over images. The paper (KITTI, full "
              "scale): AbsRel 0.568 without CSTM, 0.097 CSTM_image, 0.081 CSTM_label.\n\n")
     text += "| training | " + " | ".join(f"{n} AbsRel | {n} δ1" for n in tests) + " |\n"
     text += "| --- |" + " ---: | ---: |" * len(tests) + "\n"

@@ -17,7 +17,14 @@ from slam_prior.prior.checkpoint import load_checkpoint
 from slam_prior.train.cli import add_arguments, settings_from_args
 from slam_prior.train.cli import main as train_main
 from slam_prior.train.objective import LossSettings
-from slam_prior.train.trainer import Trainer, TrainSettings, learning_rate_factor, scale_correlation, train
+from slam_prior.train.trainer import (
+    Trainer,
+    TrainSettings,
+    learning_rate_factor,
+    scale_correlation,
+    train,
+    training_loss,
+)
 
 FAST_LOSSES = LossSettings(num_boxes=4, num_triplets=200, num_edge_pairs=50, num_plane_pairs=50)
 
@@ -151,3 +158,39 @@ def test_init_starts_a_new_run_from_a_checkpoint_s_weights(tmp_path):
     assert tuned.metadata()["init"].endswith("model.pth")
     fresh = Trainer(settings(tmp_path, out=str(tmp_path / "fresh")))
     assert not all(torch.equal(v, fresh.model.state_dict()[k]) for k, v in trained.state_dict().items())
+
+
+def test_init_encoder_takes_the_encoder_and_leaves_the_fresh_decoder(tmp_path):
+    first = settings(tmp_path)
+    train(first)
+    trained, _ = load_checkpoint(Path(first.out) / "model.pth")
+    fresh = Trainer(settings(tmp_path, out=str(tmp_path / "fresh")))
+    started = Trainer(settings(tmp_path, out=str(tmp_path / "enc"), init_encoder=str(Path(first.out) / "model.pth")))
+    for key, value in started.model.state_dict().items():
+        source = trained if key.startswith("encoder.") else fresh.model
+        assert torch.equal(value, source.state_dict()[key]), key
+    assert started.metadata()["init_encoder"].endswith("model.pth")
+    with pytest.raises(SlamPriorError, match="not both"):
+        Trainer(settings(tmp_path, out=str(tmp_path / "both"), init=started.metadata()["init_encoder"],
+                         init_encoder=started.metadata()["init_encoder"]))
+
+
+@pytest.mark.slow
+def test_compiled_losses_give_the_eager_loss_and_gradients(tmp_path):
+    # slow: torch.compile of the objective takes about a minute on 2 cores
+    eager = Trainer(settings(tmp_path, out=str(tmp_path / "eager")))
+    compiled = Trainer(settings(tmp_path, out=str(tmp_path / "compiled"), compile_losses=True))
+    batch = next(iter(eager._loader()))
+    results = []
+    for trainer in (eager, compiled):
+        trainer.model.load_state_dict(eager.model.state_dict())
+        trainer.generator.manual_seed(5)
+        trainer.model.zero_grad()
+        total, _ = training_loss(trainer.network, batch, trainer.settings.losses, trainer.generator, trainer.device,
+                                 "fp32", trainer.objective)
+        total.backward()
+        results.append((float(total), torch.cat([p.grad.flatten() for p in trainer.model.parameters()
+                                                  if p.grad is not None])))
+    assert results[1][0] == pytest.approx(results[0][0], rel=1e-4)
+    # fused kernels sum in another order: the gradient agrees as a whole, not every near-zero entry to 1e-3
+    assert float((results[1][1] - results[0][1]).norm()) <= 1e-3 * float(results[0][1].norm())

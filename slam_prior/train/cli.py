@@ -45,15 +45,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fraction of driving clips trained without their normal labels (default 0.5)")
     parser.add_argument("--loss-weight", action="append", default=[], metavar="TERM=W",
                         help=f"weight of one loss term, repeatable; terms: {', '.join(TERMS)} (defaults: LossSettings)")
+    parser.add_argument("--compile-losses", action="store_true", default=None,
+                        help="run the losses through torch.compile (needs a C++ compiler; slower first step)")
     parser.add_argument("--time-limit", type=float, help="stop (and save) after this many seconds")
     parser.add_argument("--init", metavar="CKPT", help="start from the weights of this checkpoint (fine-tuning)")
+    parser.add_argument("--init-encoder", metavar="CKPT",
+                        help="start from the ViT encoder of this checkpoint under a fresh decoder")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--device", help="auto (cuda:<local rank> if present, else cpu; default), cpu, cuda")
 
 
 SETTINGS = ("config", "steps", "batch_size", "cstm_mode", "canonical_focal", "lr", "warmup", "val_clips",
             "val_every", "log_every", "save_every", "workers", "precision", "unlabelled_driving", "time_limit",
-            "seed", "device", "init")
+            "seed", "device", "init", "init_encoder", "compile_losses")
 
 
 def loss_settings(weights: list[str]):

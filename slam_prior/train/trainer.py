@@ -79,6 +79,10 @@ class TrainSettings:
     unlabelled_driving: float = 0.5  # fraction of driving clips whose normal labels are not used
     time_limit: float | None = None  # seconds of this run() after which training stops (and saves)
     init: str | None = None  # checkpoint (our format) whose weights start the run; None: fresh weights
+    compile_losses: bool = False  # run the losses through torch.compile (needs a C++ compiler on CPU): the
+    # first step then takes ~1 min longer, later ones are faster (eval/results/train_throughput.md)
+    init_encoder: str | None = None  # checkpoint whose ViT encoder starts the run under a fresh decoder (as the
+    # paper starts from a pre-trained ViT); exclusive with `init`
     losses: LossSettings = field(default_factory=LossSettings)
 
     def model_config(self) -> ModelConfig:
@@ -114,15 +118,27 @@ def learning_rate_factor(step: int, settings: TrainSettings) -> float:
 
 
 def training_loss(network: torch.nn.Module, batch: dict, losses: LossSettings, generator: torch.Generator,
-                  device: torch.device, precision: str) -> tuple[torch.Tensor, dict[str, float]]:
+                  device: torch.device, precision: str,
+                  objective=sequence_loss) -> tuple[torch.Tensor, dict[str, float]]:
     """(total loss, weighted terms) of one batch as training computes them: the batch moved to `device`, the
-    network under `precision` (autocast) on a channels_last image, the outputs and losses in float32."""
+    network under `precision` (autocast) on a channels_last image, the outputs and `objective` (sequence_loss
+    or a compiled version of it) in float32."""
     batch = {k: v.to(device) for k, v in batch.items()}
     with autocast(device, precision):
         outputs = network(batch["image"].contiguous(memory_format=torch.channels_last))
     outputs = {k: [v.float() for v in value] if isinstance(value, list) else value.float()
                for k, value in outputs.items()}
-    return sequence_loss(outputs, batch, losses, generator)
+    return objective(outputs, batch, losses, generator)
+
+
+def with_encoder_of(model: torch.nn.Module, checkpoint: str) -> torch.nn.Module:
+    """`model` with the ViT encoder weights of `checkpoint` (same config), its decoder left as it is."""
+    source = load_checkpoint(checkpoint)[0]
+    if source.config != model.config:
+        raise SlamPriorError(f"{checkpoint}: its network is a {source.config.name} of another shape than the "
+                             f"{model.config.name} being trained; give a checkpoint of the same config")
+    model.encoder.load_state_dict(source.encoder.state_dict())
+    return model
 
 
 def parameter_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
@@ -216,8 +232,12 @@ class Trainer:
         self.train_data = ShardDataset(train_clips, augmentation=Augmentation(), seed=settings.seed,
                                        unlabelled_driving=settings.unlabelled_driving, **common)
         self.val_data = ShardDataset(val_clips, **common) if val_clips else None
+        if settings.init and settings.init_encoder:
+            raise SlamPriorError("trainer: give either init (all weights) or init_encoder, not both")
         if model is None and settings.init:
             model = load_checkpoint(settings.init)[0]  # a resume then replaces these weights by the saved ones
+        if model is None and settings.init_encoder:
+            model = with_encoder_of(build_model(config), settings.init_encoder)
         if model is not None and model.config.name != config.name:
             raise SlamPriorError(f"trainer: the given model is a {model.config.name}, settings ask for {config.name}")
         self.model = (model if model is not None else build_model(config)).to(self.device)
@@ -225,6 +245,7 @@ class Trainer:
         self.optimizer = torch.optim.AdamW(parameter_groups(self.model, settings.weight_decay), lr=settings.lr)
         self.schedule = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer, lambda step: learning_rate_factor(step, settings))
+        self.objective = torch.compile(sequence_loss) if settings.compile_losses else sequence_loss
         self.step, self.epoch, self.history = 0, 0, []
         self.generator = torch.Generator().manual_seed(settings.seed * 1000 + self.ranks.rank)
         self._resume()
@@ -288,6 +309,7 @@ class Trainer:
             "step": self.step,
             "crop": list(self.settings.input_crop()),
             "init": self.settings.init,
+            "init_encoder": self.settings.init_encoder,
         }
 
     # ---------------------------------------------------------------------------------------- loops
@@ -306,7 +328,7 @@ class Trainer:
         """One optimisation step on a batch; returns the loss terms and the LR used."""
         self.network.train()
         total, terms = training_loss(self.network, batch, self.settings.losses, self.generator, self.device,
-                                     self.settings.precision)
+                                     self.settings.precision, self.objective)
         if not torch.isfinite(total):
             raise SlamPriorError(f"training diverged at step {self.step}: loss is {float(total)}; lower --lr")
         self.optimizer.zero_grad(set_to_none=True)
