@@ -7,7 +7,8 @@ forward + backward, losses, optimiser), for this tree and, side by side in the s
 Each variant runs in its own process (`worker` mode) with the same settings: tiny, crop 168×280,
 batch 4, CSTM_label, the default losses. A timed step is `next(batch)` from the trainer's loader (no
 loader workers, so data preparation is counted; one variant with the loader worker process that
-scripts/train_tiny_synth.sh uses) + `train_step`. Variants alternate, run by run, so a
+scripts/train_tiny_synth.sh uses, one with the losses compiled, `--compile-losses`, whose compilation
+falls in the warm-up steps) + `train_step`. Variants alternate, run by run, so a
 change of machine load hits them alike; each figure is the median over runs of the mean step time of
 `--steps` steps after 2 warm-up steps. The worker also prints a breakdown (data, network, losses) and
 the top operators of one step under torch.profiler, for the report.
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     from slam_prior.io.atomic import atomic_write_text
 
     # (name, tree, precision, loader worker processes, compiled losses); the training script runs one loader
-    # worker and compiles the losses
+    # worker
     variants = [("this tree, bf16 autocast", ROOT, "bf16", 0, False), ("this tree, fp32", ROOT, "fp32", 0, False),
                 ("this tree, bf16 autocast, 1 loader worker", ROOT, "bf16", 1, False),
                 ("this tree, bf16 autocast, compiled losses", ROOT, "bf16", 0, True)]

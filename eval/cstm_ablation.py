@@ -38,7 +38,7 @@ def split_folder(shards: Path, folder: Path, clips: list[dict], index: dict) -> 
     return folder
 
 
-def train_all(train_dir: Path, work: Path, steps: int, init_encoder: Path | None) -> None:
+def train_all(train_dir: Path, work: Path, steps: int, init_encoder: Path | None, canonical_focal: float) -> None:
     procs = []
     for mode in MODES:
         out = work / f"run_{mode}"
@@ -50,6 +50,7 @@ def train_all(train_dir: Path, work: Path, steps: int, init_encoder: Path | None
                    str(steps), "--save-every", "200", "--log-every", "50", "--seed", "0"]
         if init_encoder is not None:
             command += ["--init-encoder", str(init_encoder)]
+        command += ["--canonical-focal", str(canonical_focal)]
         env = dict(os.environ, OMP_NUM_THREADS="1")
         log = open(work / f"train_{mode}.log", "w")  # noqa: SIM115 (kept open while the process runs)
         procs.append(subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT))
@@ -80,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--test-clips", type=int, default=30, help="per side of the training band")
     parser.add_argument("--test-shards", type=Path,
                         help="shards of other seeds to test on (default: the last clips of --shards)")
+    parser.add_argument("--canonical-focal", type=float, default=1000.0,
+                        help="pixels, for all three runs (CSTM_image resizes every image to it)")
     parser.add_argument("--init-encoder", type=Path, metavar="CKPT",
                         help="start all three runs from this checkpoint's encoder under the same fresh decoder")
     parser.add_argument("--out", type=Path, default=Path("eval/results/cstm_ablation.md"))
@@ -100,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     above = [c for c in test_index["clips"] if c["fx"] > high][-args.test_clips :]
     args.work.mkdir(parents=True, exist_ok=True)
     train_dir = split_folder(args.shards, args.work / "train", inside, index)
-    train_all(train_dir, args.work, args.steps, args.init_encoder)
+    train_all(train_dir, args.work, args.steps, args.init_encoder, args.canonical_focal)
     tests = {"focal < 400 px": below, "focal 400–1100 px": within, "focal > 1100 px": above}
     rows = []
     for mode in MODES:
@@ -115,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
              "run from one pre-trained ViT)" if args.init_encoder else "the same fresh weights")
     text += (f"Training: {len(inside)} clips × {index['frames_per_clip']} frames with focal {low:.0f}–{high:.0f} px "
              f"(driving and indoor, three aspect ratios), {args.steps} steps, batch 4, crop 112×168, one thread per "
-             f"run, the three runs side by side, each from {start}. Test: {len(below)} / {len(within)} / "
+             f"run, the three runs side by side, each from {start}, canonical focal {args.canonical_focal:.0f} px. "
+             f"Test: {len(below)} / {len(within)} / "
              f"{len(above)} clips of {'other seeds' if args.test_shards else 'other scenes'} with focal below / "
              "inside / above that band. Metric depth, no alignment, means over images. The paper (KITTI, full "
              "scale): AbsRel 0.568 without CSTM, 0.097 CSTM_image, 0.081 CSTM_label.\n\n")
