@@ -194,3 +194,13 @@ def test_compiled_losses_give_the_eager_loss_and_gradients(tmp_path):
     assert results[1][0] == pytest.approx(results[0][0], rel=1e-4)
     # fused kernels sum in another order: the gradient agrees as a whole, not every near-zero entry to 1e-3
     assert float((results[1][1] - results[0][1]).norm()) <= 1e-3 * float(results[0][1].norm())
+
+
+def test_cli_passes_the_encoder_start_and_the_compiled_losses():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    given = settings_from_args(parser.parse_args(["--shards", "s", "--out", "o", "--init-encoder", "m.pth",
+                                                  "--compile-losses"]))
+    assert (given.init_encoder, given.init, given.compile_losses) == ("m.pth", None, True)
+    default = settings_from_args(parser.parse_args(["--shards", "s", "--out", "o"]))
+    assert (default.init_encoder, default.compile_losses) == (None, False)
