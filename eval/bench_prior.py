@@ -2,10 +2,11 @@
 `tiny` at 196×644 (fps), in fp32 and under bf16 autocast, with the bf16 depth's deviation from the fp32
 depth of the same weights.
 
-Weights are random (speed does not depend on them) unless --tiny names a trained tiny prior (a shipped
-name such as tiny-synth, or a checkpoint). Each figure is the median of --runs timed calls after --warmup
-untimed ones; "network" times the forward pass on a model-input tensor, "infer" the whole
-DepthPrior.infer recipe on a real KITTI frame (resize, pad, network, un-pad, upsample).
+Weights are random (speed does not depend on them) unless --tiny names trained tiny priors (shipped
+names such as tiny-synth, or checkpoints; measured one after the other in the same process). Each figure
+is the median of --runs timed calls after --warmup untimed ones; "network" times the forward pass on a
+model-input tensor, "infer" the whole DepthPrior.infer recipe on a real KITTI frame (resize, pad, network,
+un-pad, upsample), alone, in a batch, and resized to the model's width first.
 
     .venv/bin/python eval/bench_prior.py --threads 1 2 --out eval/results/prior_speed.md
     .venv/bin/python eval/bench_prior.py --models vit_large vit_giant2 --runs 2 --out eval/results/prior_speed_large.md
@@ -21,6 +22,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 
@@ -60,23 +62,33 @@ def load(name: str, precision: str, tiny: str | None) -> DepthPrior:
     return DepthPrior(build_model(name), OFFICIAL_METADATA, precision=precision)
 
 
-def bench(name: str, image: np.ndarray, warmup: int, runs: int, precision: str, tiny: str | None) -> dict:
+def bench(name: str, image: np.ndarray, warmup: int, runs: int, precision: str, tiny: str | None,
+          label: str | None, batch: int) -> dict:
     prior = load(name, precision, tiny)
     x = torch.randn(1, 3, *prior.config.input_size)
     rss_loaded = peak_rss_mib()
     with torch.inference_mode(), autocast(prior.device, precision):
         network, network_cpu = median_seconds(lambda: prior.model(x, all_iterations=False), warmup, runs)
     recipe, recipe_cpu = median_seconds(lambda: prior.infer(image, KITTI_K), warmup, runs)
+    # the same frame at the model's own width (644×195 for tiny): no costly resampling before or after
+    h_in, w_in = prior.config.input_size
+    scale = w_in / image.shape[1]
+    small = cv2.resize(image, (w_in, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA)
+    small_k = tuple(scale * v for v in KITTI_K)
+    model_size, _ = median_seconds(lambda: prior.infer(small, small_k), warmup, runs)
+    prior.batch_size = batch
+    batched, _ = median_seconds(lambda: prior.infer([image] * batch, KITTI_K), warmup, max(runs // batch, 2))
     deviation = np.nan, np.nan
     if precision != "fp32":
         reference = load(name, "fp32", tiny).infer(image, KITTI_K).depth
         relative = np.abs(prior.infer(image, KITTI_K).depth / np.maximum(reference, 1e-6) - 1.0)
         deviation = float(np.median(relative)), float(np.quantile(relative, 0.99))
     return {
-        "name": f"{name} ({tiny})" if name == "tiny" and tiny else name, "precision": precision,
+        "name": f"{name} ({label or tiny})" if name == "tiny" and tiny else name, "precision": precision,
         "deviation": deviation, "input": "×".join(map(str, prior.config.input_size)),
-        "params": sum(p.numel() for p in prior.model.parameters()) / 1e6,
-        "network_ms": 1000 * network, "infer_ms": 1000 * recipe,
+        "iters": prior.config.iters, "params": sum(p.numel() for p in prior.model.parameters()) / 1e6,
+        "network_ms": 1000 * network, "infer_ms": 1000 * recipe, "batch_ms": 1000 * batched / batch,
+        "model_size_ms": 1000 * model_size, "model_size": f"{small.shape[0]}×{small.shape[1]}",
         "network_cpu_ms": 1000 * network_cpu, "infer_cpu_ms": 1000 * recipe_cpu,
         "rss_loaded": rss_loaded, "rss_peak": peak_rss_mib(),
     }
@@ -96,7 +108,10 @@ def main() -> int:
     parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
     parser.add_argument("--models", nargs="+", default=["tiny", "vit_small"],
                         choices=["tiny", "vit_small", "vit_large", "vit_giant2"])
-    parser.add_argument("--tiny", help="a trained tiny prior (shipped name or checkpoint) instead of random weights")
+    parser.add_argument("--tiny", nargs="+", default=[None], metavar="[LABEL=]PRIOR",
+                        help="trained tiny priors (shipped names or checkpoints) instead of random weights, "
+                             "measured side by side")
+    parser.add_argument("--batch", type=int, default=4, help="images per forward pass of the batched infer column")
     args = parser.parse_args()
     image = read_rgb(KITTI_FRAME)
     load_before = os.getloadavg()[0]
@@ -104,9 +119,12 @@ def main() -> int:
     for threads in args.threads:
         torch.set_num_threads(threads)
         for name in args.models:
-            for precision in args.precisions:
-                runs = 4 * args.runs if name == "tiny" else args.runs
-                rows.append(bench(name, image, args.warmup, runs, precision, args.tiny) | {"threads": threads})
+            for spec in args.tiny if name == "tiny" else [None]:
+                label, _, tiny = spec.rpartition("=") if spec else ("", "", None)
+                for precision in args.precisions:
+                    runs = 4 * args.runs if name == "tiny" else args.runs
+                    rows.append(bench(name, image, args.warmup, runs, precision, tiny, label, args.batch)
+                                | {"threads": threads})
     load_after = os.getloadavg()[0]
     lines = [
         "# Depth prior speed (CPU, fp32 and bf16 autocast)",
@@ -115,17 +133,21 @@ def main() -> int:
         f"Machine: {machine_description()}, torch {torch.__version__}; "
         f"1-minute load average {load_before:.1f} before, {load_after:.1f} after (the machine is shared).",
         f"Medians of {4 * args.runs} (tiny) / {args.runs} (ViT) runs after {args.warmup} warm-up; random "
-        "weights; infer = full recipe on the 1242×375 KITTI frame 0000000005.png.",
+        "weights unless named; infer = full recipe on the 1242×375 KITTI frame 0000000005.png (network "
+        f"input, output at 1242×375); batch {args.batch} = infer on a list of {args.batch} copies, per frame; "
+        "model-size image = the frame resized to the model input width (644×195 for tiny) first.",
         "",
-        "| model | precision | threads | input H×W | params (M) | network ms | network fps | infer ms | infer fps "
-        "| network CPU ms | infer CPU ms | peak RSS MiB | depth vs fp32: median / p99 relative |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| model | precision | threads | input H×W | iters | params (M) | network ms | network fps | infer ms "
+        f"| infer fps | infer fps, batch {args.batch} | infer fps, model-size image | network CPU ms | infer CPU ms "
+        "| peak RSS MiB | depth vs fp32: median / p99 relative |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
-            f"| {r['name']} | {r['precision']} | {r['threads']} | {r['input']} | {r['params']:.1f} | "
+            f"| {r['name']} | {r['precision']} | {r['threads']} | {r['input']} | {r['iters']} | {r['params']:.1f} | "
             f"{r['network_ms']:.0f} | {1000 / r['network_ms']:.1f} | {r['infer_ms']:.0f} | "
-            f"{1000 / r['infer_ms']:.1f} | {r['network_cpu_ms']:.0f} | {r['infer_cpu_ms']:.0f} | {r['rss_peak']:.0f} | "
+            f"{1000 / r['infer_ms']:.1f} | {1000 / r['batch_ms']:.1f} | {1000 / r['model_size_ms']:.1f} | "
+            f"{r['network_cpu_ms']:.0f} | {r['infer_cpu_ms']:.0f} | {r['rss_peak']:.0f} | "
             + deviation_cell(r["deviation"]) + " |"
         )
     lines += ["", "CPU ms is the process CPU time per call summed over threads: with one thread it is what the "

@@ -113,8 +113,8 @@ def run_slam(
     """Track every frame of `frames` (a sized, indexable sequence) and write the run folder if given.
 
     `prior`: "none", "gt", "noisy-gt", a DepthPrior checkpoint path or shipped name, or a callable
-    Frame -> DepthPrediction. `seed` seeds the noisy-gt prior. prefetch: load the next frame and predict its
-    depth in a background thread while the current one is tracked (`prior_seconds` is then the time
+    Frame -> DepthPrediction. `seed` seeds the noisy-gt prior. prefetch: load the next frames and predict
+    their depth in a background thread while the current one is tracked (`prior_seconds` is then the time
     tracking waited for the prior). A KeyboardInterrupt stops tracking; the frames tracked so far are
     finished and written, and the summary says `interrupted`.
     """
@@ -126,7 +126,8 @@ def run_slam(
     prior_seconds = 0.0
     gt_poses, positions, interrupted = [], {}, False
     keyframe_priors = None
-    with (closing(frames_with_predictions(frames, predict, prefetch)) as stream,  # closing stops the worker
+    batch = getattr(predict, "batch_size", 1)  # network priors predict several frames per forward pass
+    with (closing(frames_with_predictions(frames, predict, prefetch, batch)) as stream,  # closing stops the worker
           tqdm(total=len(frames), unit="frame", desc="slam", disable=not progress) as bar):
         try:
             for n, (frame, prediction, waited) in enumerate(stream):

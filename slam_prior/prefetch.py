@@ -1,8 +1,11 @@
-"""Frames and their depth predictions made one frame ahead, in a background thread.
+"""Frames and their depth predictions made ahead, in a background thread.
 
-While the tracker works on frame n, a worker thread loads frame n+1 and runs the depth prior on it (image
-decoding, OpenCV and torch release the GIL, so both proceed). One worker: predictions are made in frame
-order, so a seeded prior gives the same results as without prefetching.
+While the tracker works on frame n, a worker thread loads the next frames and runs the depth prior on them
+(image decoding, OpenCV and torch release the GIL, so both proceed). A prior with a batched form
+(`predict_many`, e.g. a network: one forward pass for several images costs less than as many single
+ones) is given `batch` frames at a time, with or without prefetching, so that both give the same
+predictions. One worker: predictions are made in frame order, so a seeded prior gives the same results
+as without prefetching.
 """
 
 from __future__ import annotations
@@ -16,29 +19,42 @@ from slam_prior.types import DepthPrediction, Frame
 Predict = Callable[[Frame], DepthPrediction | None]
 
 
-def _load_and_predict(frames: Sequence[Frame], n: int, predict: Predict | None):
-    frame = frames[n]
-    return frame, predict(frame) if predict is not None else None
+def _load_and_predict(frames: Sequence[Frame], indices: range, predict: Predict | None, batch: int):
+    """[(frame, prediction)] for the frames at `indices`, predicted in one batch where the prior can."""
+    loaded = [frames[n] for n in indices]
+    if predict is None:
+        return [(frame, None) for frame in loaded]
+    if batch > 1 and hasattr(predict, "predict_many"):
+        return list(zip(loaded, predict.predict_many(loaded), strict=True))
+    return [(frame, predict(frame)) for frame in loaded]
 
 
-def frames_with_predictions(frames: Sequence[Frame], predict: Predict | None, prefetch: bool = True
-                            ) -> Iterator[tuple[Frame, DepthPrediction | None, float]]:
+def frames_with_predictions(frames: Sequence[Frame], predict: Predict | None, prefetch: bool = True,
+                            batch: int = 1) -> Iterator[tuple[Frame, DepthPrediction | None, float]]:
     """Yield (frame, prediction, seconds the caller waited for them) for every frame in order.
 
-    prefetch=False loads and predicts in the caller's thread (the wait is then the whole time). Closing the
-    generator early (an interrupt, an error) waits for the one prediction in flight and stops the worker.
+    batch: frames loaded and predicted together (by `predict.predict_many` when the prior has it); the
+    worker works one batch ahead. prefetch=False loads and predicts in the caller's thread (the wait is
+    then the whole time). Closing the generator early (an interrupt, an error) waits for the batch in
+    flight and stops the worker.
     """
+    batch = max(int(batch), 1)
+    chunks = [range(start, min(start + batch, len(frames))) for start in range(0, len(frames), batch)]
     if not prefetch:
-        for n in range(len(frames)):
+        for indices in chunks:
             start = time.perf_counter()
-            frame, prediction = _load_and_predict(frames, n, predict)
-            yield frame, prediction, time.perf_counter() - start
+            pairs = _load_and_predict(frames, indices, predict, batch)
+            waited = time.perf_counter() - start
+            for k, (frame, prediction) in enumerate(pairs):
+                yield frame, prediction, waited if k == 0 else 0.0
         return
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="prior") as pool:
-        pending: Future | None = pool.submit(_load_and_predict, frames, 0, predict) if len(frames) else None
-        for n in range(len(frames)):
+        pending: Future | None = pool.submit(_load_and_predict, frames, chunks[0], predict, batch) if chunks else None
+        for c in range(len(chunks)):
             start = time.perf_counter()
-            frame, prediction = pending.result()
+            pairs = pending.result()
             waited = time.perf_counter() - start
-            pending = pool.submit(_load_and_predict, frames, n + 1, predict) if n + 1 < len(frames) else None
-            yield frame, prediction, waited
+            if c + 1 < len(chunks):
+                pending = pool.submit(_load_and_predict, frames, chunks[c + 1], predict, batch)
+            for k, (frame, prediction) in enumerate(pairs):
+                yield frame, prediction, waited if k == 0 else 0.0

@@ -2,7 +2,8 @@
 
 They live beside the pipeline, not in slam_prior.slam: the SLAM knows only `DepthPrediction`.
 
-A prior is a callable `Frame -> DepthPrediction | None`. `noisy-gt` stands in for a learned prior:
+A prior is a callable `Frame -> DepthPrediction | None`; a network prior also predicts several frames in one
+batch (`predict_many`, `batch_size` frames at a time). `noisy-gt` stands in for a learned prior:
 per frame a log-normal scale error, a smooth spatially correlated relative error, holes and a few gross
 outliers, all seeded by (seed, frame index) so a run is reproducible.
 """
@@ -81,5 +82,22 @@ def make_prior(name: str, seed: int = 0, device: str = "cpu", precision: str = "
         from slam_prior.prior import DepthPrior
     except ImportError as exc:
         raise SlamPriorError(f"prior {name!r}: the depth network is not available ({exc})") from None
-    model = DepthPrior.load(name, device=device, precision=precision)
-    return lambda frame: model.infer(frame.rgb, frame.intrinsics)
+    return NetworkPrior(DepthPrior.load(name, device=device, precision=precision))
+
+
+@dataclass
+class NetworkPrior:
+    """A depth network as the prior, frame by frame or in batches of `batch_size` (one forward pass for
+    several frames amortises the per-layer costs: eval/results/prior_speed_tiny_synth.md)."""
+
+    model: object  # slam_prior.prior.DepthPrior (imported lazily: the network is optional)
+
+    @property
+    def batch_size(self) -> int:
+        return self.model.batch_size
+
+    def __call__(self, frame: Frame) -> DepthPrediction:
+        return self.model.infer(frame.rgb, frame.intrinsics)
+
+    def predict_many(self, frames: list[Frame]) -> list[DepthPrediction]:
+        return self.model.infer([frame.rgb for frame in frames], [frame.intrinsics for frame in frames])

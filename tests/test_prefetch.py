@@ -65,3 +65,44 @@ def test_closing_early_stops_the_worker():
     next(stream)
     stream.close()
     assert prior.calls == [0, 1, 2]  # the one in flight finished, nothing after it
+
+
+class BatchRecorder(Recorder):
+    """A stand-in network prior: a batched form that records the batches it was given."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__(n)
+        self.batches: list[list[int]] = []
+
+    def predict_many(self, frames: list[int]) -> list[str]:
+        self.batches.append(list(frames))
+        for frame in frames:
+            self.started[frame].set()
+        return [f"batched depth of {frame}" for frame in frames]
+
+
+@pytest.mark.parametrize("prefetch", [True, False])
+def test_a_batched_prior_gets_the_frames_in_batches_and_waits_count_once_a_batch(prefetch):
+    prior = BatchRecorder(10)
+    out = list(frames_with_predictions(list(range(10)), prior, prefetch, batch=4))
+    assert [(frame, prediction) for frame, prediction, _ in out] == [(n, f"batched depth of {n}") for n in range(10)]
+    assert prior.batches == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9]] and prior.calls == []
+    assert all(waited == 0.0 for frame, _, waited in out if frame % 4)  # the wait is the batch's first frame's
+
+
+def test_a_prior_without_a_batched_form_is_called_frame_by_frame_and_batch_one_never_batches():
+    prior = Recorder(5)
+    assert [p for _, p, _ in frames_with_predictions(list(range(5)), prior, batch=4)] == [
+        f"depth of {n}" for n in range(5)]
+    assert prior.calls == list(range(5))
+    batched = BatchRecorder(3)
+    list(frames_with_predictions(list(range(3)), batched, batch=1))
+    assert batched.batches == [] and batched.calls == [0, 1, 2]
+
+
+def test_the_worker_works_one_batch_ahead():
+    prior = BatchRecorder(12)
+    for frame, _, _ in frames_with_predictions(list(range(12)), prior, batch=4):
+        if frame == 0:
+            assert prior.started[4].wait(timeout=10.0)  # the next batch started without the caller asking
+            assert not prior.started[8].is_set()  # one batch ahead, no more

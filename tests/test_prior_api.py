@@ -14,6 +14,8 @@ from slam_prior.prior.canonical import canonical_to_metric_scale, image_scale, l
 from slam_prior.prior.checkpoint import OFFICIAL_METADATA
 from slam_prior.prior.device import resolve_device
 from slam_prior.prior.recipe import fit_scale, prepare, restore, unpad
+from slam_prior.priors import NetworkPrior
+from slam_prior.types import Frame
 
 K = (300.0, 300.0, 160.0, 48.0)
 
@@ -58,6 +60,16 @@ def test_batch_equals_single_images(prior, images):
     np.testing.assert_allclose(per_image[1].depth, 2 * batch[1].depth, rtol=1e-4)
     four = prior.infer(images * 2, [Pinhole.coerce(K, 320, 97)] * 4)
     np.testing.assert_allclose(four[3].depth, batch[1].depth, rtol=1e-4, atol=1e-4)
+
+
+def test_the_network_prior_predicts_frames_alone_or_in_one_batch(prior, images):
+    frames = [Frame(index=n, timestamp=0.1 * n, rgb=image, intrinsics=Pinhole.coerce(K, 320, 97))
+              for n, image in enumerate(images)]
+    network = NetworkPrior(prior)
+    assert network.batch_size == prior.batch_size == 4
+    for frame, batched in zip(frames, network.predict_many(frames), strict=True):
+        np.testing.assert_allclose(batched.depth, network(frame).depth, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(batched.depth, prior.infer(frame.rgb, K).depth, rtol=1e-4, atol=1e-4)
 
 
 @pytest.mark.parametrize(

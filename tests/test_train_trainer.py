@@ -204,3 +204,32 @@ def test_cli_passes_the_encoder_start_and_the_compiled_losses():
     assert (given.init_encoder, given.init, given.compile_losses) == ("m.pth", None, True)
     default = settings_from_args(parser.parse_args(["--shards", "s", "--out", "o"]))
     assert (default.init_encoder, default.compile_losses) == (None, False)
+
+
+def test_iters_sets_the_refinement_count_of_a_fresh_or_an_initialised_network(tmp_path):
+    first = settings(tmp_path)
+    train(first)
+    trained, _ = load_checkpoint(Path(first.out) / "model.pth")
+    assert trained.config.iters == 4  # the tiny preset's
+    tuned = Trainer(settings(tmp_path, out=str(tmp_path / "tuned"), init=str(Path(first.out) / "model.pth"),
+                             iters=2))
+    assert tuned.model.config.iters == tuned.model.decoder.config.iters == 2
+    for key, value in trained.state_dict().items():  # the same weights: one update block for all iterations
+        assert torch.equal(value, tuned.model.state_dict()[key])
+    batch = next(iter(tuned._loader()))
+    with torch.no_grad():
+        outputs = tuned.model(batch["image"])
+    assert len(outputs["depth_list"]) == 2
+    tuned.save()
+    assert load_checkpoint(tuned.out / "model.pth")[0].config.iters == 2  # the checkpoint keeps the count
+    fresh = Trainer(settings(tmp_path, out=str(tmp_path / "fresh"), iters=3))
+    assert fresh.model.config.iters == 3
+
+
+def test_cli_passes_the_refinement_count():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert settings_from_args(parser.parse_args(["--shards", "s", "--out", "o", "--iters", "2"])).iters == 2
+    assert settings_from_args(parser.parse_args(["--shards", "s", "--out", "o"])).iters is None
+    with pytest.raises(SlamPriorError, match="--iters"):
+        settings_from_args(parser.parse_args(["--shards", "s", "--out", "o", "--iters", "0"]))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import torch
 from torch import nn
 
@@ -25,6 +27,10 @@ class DepthNormalNet(nn.Module):
         if trace is not None:
             trace["features"] = features
         return self.decoder(features, grid, trace, all_iterations)
+
+    def set_iterations(self, iters: int) -> None:
+        """Refine `iters` times from now on, with the same weights (one update block serves every iteration)."""
+        self.config = self.decoder.config = replace(self.config, iters=iters)
 
 
 def build_model(config: str | ModelConfig) -> DepthNormalNet:

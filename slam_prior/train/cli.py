@@ -51,13 +51,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--init", metavar="CKPT", help="start from the weights of this checkpoint (fine-tuning)")
     parser.add_argument("--init-encoder", metavar="CKPT",
                         help="start from the ViT encoder of this checkpoint under a fresh decoder")
+    parser.add_argument("--iters", type=int,
+                        help="refinement iterations (default: the config's, or the --init checkpoint's)")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--device", help="auto (cuda:<local rank> if present, else cpu; default), cpu, cuda")
 
 
 SETTINGS = ("config", "steps", "batch_size", "cstm_mode", "canonical_focal", "lr", "warmup", "val_clips",
             "val_every", "log_every", "save_every", "workers", "precision", "unlabelled_driving", "time_limit",
-            "seed", "device", "init", "init_encoder", "compile_losses")
+            "seed", "device", "init", "init_encoder", "compile_losses", "iters")
 
 
 def loss_settings(weights: list[str]):
@@ -81,7 +83,7 @@ def loss_settings(weights: list[str]):
 def settings_from_args(args: argparse.Namespace):
     from slam_prior.train.trainer import TrainSettings
 
-    for name in ("steps", "batch_size", "log_every", "val_every", "save_every"):
+    for name in ("steps", "batch_size", "log_every", "val_every", "save_every", "iters"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
             raise SlamPriorError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
     if args.crop is not None and (args.crop[0] % 28 or args.crop[1] % 28 or min(args.crop) < 28):

@@ -22,7 +22,7 @@ import logging
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -83,10 +83,12 @@ class TrainSettings:
     # first step then takes ~1 min longer, later ones are faster (eval/results/train_throughput.md)
     init_encoder: str | None = None  # checkpoint whose ViT encoder starts the run under a fresh decoder (as the
     # paper starts from a pre-trained ViT); exclusive with `init`
+    iters: int | None = None  # refinement iterations; None: the config's (or the init checkpoint's)
     losses: LossSettings = field(default_factory=LossSettings)
 
     def model_config(self) -> ModelConfig:
-        return get_config(self.config)
+        config = get_config(self.config)
+        return replace(config, iters=self.iters) if self.iters else config
 
     def input_crop(self) -> tuple[int, int]:
         crop = self.crop or self.model_config().input_size
@@ -236,6 +238,8 @@ class Trainer:
             raise SlamPriorError("trainer: give either init (all weights) or init_encoder, not both")
         if model is None and settings.init:
             model = load_checkpoint(settings.init)[0]  # a resume then replaces these weights by the saved ones
+            if settings.iters:
+                model.set_iterations(settings.iters)
         if model is None and settings.init_encoder:
             model = with_encoder_of(build_model(config), settings.init_encoder)
         if model is not None and model.config.name != config.name:
