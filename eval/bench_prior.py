@@ -3,8 +3,9 @@
 depth of the same weights.
 
 Weights are random (speed does not depend on them) unless --tiny names trained tiny priors (shipped
-names such as tiny-synth, or checkpoints; measured one after the other in the same process). Each figure
-is the median of --runs timed calls after --warmup untimed ones; "network" times the forward pass on a
+names such as tiny-synth, or checkpoints; measured in turns in the same process, a call of each per round,
+so that their ratios hold while the shared machine's load changes). Each figure is the median of --runs
+timed calls after --warmup untimed ones; "network" times the forward pass on a
 model-input tensor, "infer" the whole DepthPrior.infer recipe on a real KITTI frame (resize, pad, network,
 un-pad, upsample), alone, in a batch, and resized to the model's width first.
 
@@ -38,17 +39,20 @@ KITTI_FRAME = shared_dir() / "data/real/kitti_demo/rgb/0000000005.png"
 KITTI_K = (707.0493, 707.0493, 604.0814, 180.5066)
 
 
-def median_seconds(call, warmup: int, runs: int) -> tuple[float, float]:
-    """Median wall-clock and median process CPU time (all threads) of one call, seconds."""
+def median_seconds(calls: list, warmup: int, runs: int) -> list[tuple[float, float]]:
+    """Median wall-clock and median process CPU time (all threads) of each call, seconds. The calls take
+    turns, one run each per round, so that a change of the machine's load hits all of them alike."""
     for _ in range(warmup):
-        call()
-    wall, cpu = [], []
+        for call in calls:
+            call()
+    wall, cpu = [[] for _ in calls], [[] for _ in calls]
     for _ in range(runs):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        call()
-        wall.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
-    return statistics.median(wall), statistics.median(cpu)
+        for k, call in enumerate(calls):
+            start, start_cpu = time.perf_counter(), time.process_time()
+            call()
+            wall[k].append(time.perf_counter() - start)
+            cpu[k].append(time.process_time() - start_cpu)
+    return [(statistics.median(w), statistics.median(c)) for w, c in zip(wall, cpu, strict=True)]
 
 
 def peak_rss_mib() -> float:
@@ -62,36 +66,48 @@ def load(name: str, precision: str, tiny: str | None) -> DepthPrior:
     return DepthPrior(build_model(name), OFFICIAL_METADATA, precision=precision)
 
 
-def bench(name: str, image: np.ndarray, warmup: int, runs: int, precision: str, tiny: str | None,
-          label: str | None, batch: int) -> dict:
-    prior = load(name, precision, tiny)
-    x = torch.randn(1, 3, *prior.config.input_size)
+def network_call(prior: DepthPrior, x: torch.Tensor):
+    def call():
+        with torch.inference_mode(), autocast(prior.device, prior.precision):
+            prior.model(x, all_iterations=False)
+    return call
+
+
+def bench(name: str, image: np.ndarray, warmup: int, runs: int, precision: str, specs: list[tuple[str, str | None]],
+          batch: int) -> list[dict]:
+    """One row per (label, tiny checkpoint or None) of `specs`, all measured in turns (see median_seconds)."""
+    priors = [load(name, precision, tiny) for _, tiny in specs]
     rss_loaded = peak_rss_mib()
-    with torch.inference_mode(), autocast(prior.device, precision):
-        network, network_cpu = median_seconds(lambda: prior.model(x, all_iterations=False), warmup, runs)
-    recipe, recipe_cpu = median_seconds(lambda: prior.infer(image, KITTI_K), warmup, runs)
+    x = torch.randn(1, 3, *priors[0].config.input_size).contiguous(memory_format=torch.channels_last)
+    network = median_seconds([network_call(prior, x) for prior in priors], warmup, runs)
+    recipe = median_seconds([lambda prior=prior: prior.infer(image, KITTI_K) for prior in priors], warmup, runs)
     # the same frame at the model's own width (644×195 for tiny): no costly resampling before or after
-    h_in, w_in = prior.config.input_size
+    w_in = priors[0].config.input_size[1]
     scale = w_in / image.shape[1]
     small = cv2.resize(image, (w_in, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA)
     small_k = tuple(scale * v for v in KITTI_K)
-    model_size, _ = median_seconds(lambda: prior.infer(small, small_k), warmup, runs)
-    prior.batch_size = batch
-    batched, _ = median_seconds(lambda: prior.infer([image] * batch, KITTI_K), warmup, max(runs // batch, 2))
-    deviation = np.nan, np.nan
-    if precision != "fp32":
-        reference = load(name, "fp32", tiny).infer(image, KITTI_K).depth
-        relative = np.abs(prior.infer(image, KITTI_K).depth / np.maximum(reference, 1e-6) - 1.0)
-        deviation = float(np.median(relative)), float(np.quantile(relative, 0.99))
-    return {
-        "name": f"{name} ({label or tiny})" if name == "tiny" and tiny else name, "precision": precision,
-        "deviation": deviation, "input": "×".join(map(str, prior.config.input_size)),
-        "iters": prior.config.iters, "params": sum(p.numel() for p in prior.model.parameters()) / 1e6,
-        "network_ms": 1000 * network, "infer_ms": 1000 * recipe, "batch_ms": 1000 * batched / batch,
-        "model_size_ms": 1000 * model_size, "model_size": f"{small.shape[0]}×{small.shape[1]}",
-        "network_cpu_ms": 1000 * network_cpu, "infer_cpu_ms": 1000 * recipe_cpu,
-        "rss_loaded": rss_loaded, "rss_peak": peak_rss_mib(),
-    }
+    model_size = median_seconds([lambda prior=prior: prior.infer(small, small_k) for prior in priors], warmup, runs)
+    for prior in priors:
+        prior.batch_size = batch
+    batched = median_seconds([lambda prior=prior: prior.infer([image] * batch, KITTI_K) for prior in priors],
+                             warmup, max(runs // batch, 2))
+    rows = []
+    for k, ((label, tiny), prior) in enumerate(zip(specs, priors, strict=True)):
+        deviation = np.nan, np.nan
+        if precision != "fp32":
+            reference = load(name, "fp32", tiny).infer(image, KITTI_K).depth
+            relative = np.abs(prior.infer(image, KITTI_K).depth / np.maximum(reference, 1e-6) - 1.0)
+            deviation = float(np.median(relative)), float(np.quantile(relative, 0.99))
+        rows.append({
+            "name": f"{name} ({label or tiny})" if name == "tiny" and tiny else name, "precision": precision,
+            "deviation": deviation, "input": "×".join(map(str, prior.config.input_size)),
+            "iters": prior.config.iters, "params": sum(p.numel() for p in prior.model.parameters()) / 1e6,
+            "network_ms": 1000 * network[k][0], "infer_ms": 1000 * recipe[k][0],
+            "batch_ms": 1000 * batched[k][0] / batch, "model_size_ms": 1000 * model_size[k][0],
+            "network_cpu_ms": 1000 * network[k][1], "infer_cpu_ms": 1000 * recipe[k][1],
+            "rss_loaded": rss_loaded, "rss_peak": peak_rss_mib(),
+        })
+    return rows
 
 
 def deviation_cell(deviation: tuple[float, float]) -> str:
@@ -119,12 +135,12 @@ def main() -> int:
     for threads in args.threads:
         torch.set_num_threads(threads)
         for name in args.models:
-            for spec in args.tiny if name == "tiny" else [None]:
-                label, _, tiny = spec.rpartition("=") if spec else ("", "", None)
-                for precision in args.precisions:
-                    runs = 4 * args.runs if name == "tiny" else args.runs
-                    rows.append(bench(name, image, args.warmup, runs, precision, tiny, label, args.batch)
-                                | {"threads": threads})
+            specs = [spec.rpartition("=")[::2] if spec else ("", None) for spec in
+                     (args.tiny if name == "tiny" else [None])]
+            for precision in args.precisions:
+                runs = 4 * args.runs if name == "tiny" else args.runs
+                rows += [row | {"threads": threads}
+                         for row in bench(name, image, args.warmup, runs, precision, specs, args.batch)]
     load_after = os.getloadavg()[0]
     lines = [
         "# Depth prior speed (CPU, fp32 and bf16 autocast)",

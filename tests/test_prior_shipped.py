@@ -31,13 +31,13 @@ def test_the_shipped_file_is_small_and_named():
     assert path.is_file() and path.stat().st_size < 30 * 2**20
 
 
-# measured on these two frames with the shipped weights (stage 2, step 3000), bf16 (fp32): AbsRel 0.308 (0.307)
-# / 0.316 (0.323), δ1 0.414 (0.412) / 0.033 (0.022), median predicted / true depth 1.06 / 0.68 — a stand-in
-# model (see slam_prior/assets/models/tiny_synth.md); the bounds sit just outside those values so that a worse
-# model fails
+# measured on these two frames with the shipped weights (stage 3, 1 refinement iteration, step 2000), bf16
+# (fp32): AbsRel 0.275 (0.275) / 0.251 (0.247), δ1 0.616 (0.619) / 0.248 (0.278), median predicted / true depth
+# 1.04 / 0.73 — a stand-in model (see slam_prior/assets/models/tiny_synth.md); the bounds sit just outside those
+# values so that a worse model fails
 EXPECTED = [  # (AbsRel below, δ1 above, median ratio range)
-    (0.35, 0.37, (0.95, 1.17)),
-    (0.36, 0.01, (0.61, 0.75)),
+    (0.30, 0.58, (0.95, 1.13)),
+    (0.28, 0.22, (0.67, 0.80)),
 ]
 
 

@@ -47,8 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="weight the depth prior by the network's confidence (default) or alike everywhere")
     slam.add_argument("--global-ba", action=ON_OFF, help="run the final global bundle adjustment (default on)")
     slam.add_argument("--prefetch", action=ON_OFF,
-                      help="predict the next frame's depth in a thread while the current one is tracked (default "
-                           "on), or each frame's when it is tracked")
+                      help="predict the next frames' depth in a thread while the current one is tracked (default "
+                           "on), or in the tracking thread (a network predicts 4 frames per pass either way)")
     slam.add_argument("--device", help="device of the depth network: cpu (default), cuda, cuda:1, mps")
     slam.add_argument("--rolling-shutter", type=float, metavar="SECONDS",
                       help="row readout time of a rolling-shutter camera (first row to last): > 0 tracks twice, "
