@@ -81,7 +81,7 @@ def bench(name: str, image: np.ndarray, warmup: int, runs: int, precision: str, 
     x = torch.randn(1, 3, *priors[0].config.input_size).contiguous(memory_format=torch.channels_last)
     network = median_seconds([network_call(prior, x) for prior in priors], warmup, runs)
     recipe = median_seconds([lambda prior=prior: prior.infer(image, KITTI_K) for prior in priors], warmup, runs)
-    # the same frame at the model's own width (644×195 for tiny): no costly resampling before or after
+    # the same frame at the model's own width (644×194 for tiny): no costly resampling before or after
     w_in = priors[0].config.input_size[1]
     scale = w_in / image.shape[1]
     small = cv2.resize(image, (w_in, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA)
@@ -151,7 +151,7 @@ def main() -> int:
         f"Medians of {4 * args.runs} (tiny) / {args.runs} (ViT) runs after {args.warmup} warm-up; random "
         "weights unless named; infer = full recipe on the 1242×375 KITTI frame 0000000005.png (network "
         f"input, output at 1242×375); batch {args.batch} = infer on a list of {args.batch} copies, per frame; "
-        "model-size image = the frame resized to the model input width (644×195 for tiny) first.",
+        "model-size image = the frame resized to the model input width (644×194 for tiny) first.",
         "",
         "| model | precision | threads | input H×W | iters | params (M) | network ms | network fps | infer ms "
         f"| infer fps | infer fps, batch {args.batch} | infer fps, model-size image | network CPU ms | infer CPU ms "

@@ -50,8 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("eval/results/drive_scale.md"))
     args = parser.parse_args(argv)
     command = shlex.join(["python", "eval/drive_scale.py", *(sys.argv[1:] if argv is None else argv)])
-    drives = {seed: [make_sequence("driving", frames=args.frames, seed=seed, width=640, height=192)[i]
-                     for i in range(0, args.frames, args.every)] for seed in args.seeds}
+    sequences = {seed: make_sequence("driving", frames=args.frames, seed=seed, width=640, height=192)
+                 for seed in args.seeds}
+    drives = {seed: [sequence[i] for i in range(0, args.frames, args.every)] for seed, sequence in sequences.items()}
     lines = ["| prior | " + " | ".join(f"seed {s}" for s in args.seeds) + " | mean abs log ratio |",
              "| --- |" + " ---: |" * (len(args.seeds) + 1)]
     for label, spec in map(labelled, args.prior):

@@ -8,14 +8,14 @@
 # Rendered clips are skipped when present; running it again resumes the stage where it stopped.
 # The model to ship is WORK/fast/best_model.pth, the stage-3 weights of lowest validation AbsRel (about 2.5 h
 # in all on the 2-core development CPU).
-#   scripts/train_tiny_synth.sh [WORK=runs/tiny_synth] [STEPS1=2500] [STEPS2=3000] [STEPS3=3000] [ITERS3=2]
+#   scripts/train_tiny_synth.sh [WORK=runs/tiny_synth] [STEPS1=2500] [STEPS2=3000] [STEPS3=3000] [ITERS3=1]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK=${1:-runs/tiny_synth}
 STEPS1=${2:-2500}
 STEPS2=${3:-3000}
 STEPS3=${4:-3000}
-ITERS3=${5:-2}
+ITERS3=${5:-1}
 bash scripts/setup.sh
 PY=.venv/bin/python
 COMMON=(--config tiny --batch-size 4 --crop 168 280 --cstm label --val-clips 8 --val-every 500 --log-every 20

@@ -226,6 +226,15 @@ def test_iters_sets_the_refinement_count_of_a_fresh_or_an_initialised_network(tm
     assert fresh.model.config.iters == 3
 
 
+def test_a_resumed_run_keeps_its_refinement_count_and_refuses_another(tmp_path):
+    first = settings(tmp_path, iters=2)
+    train(first)
+    resumed = Trainer(settings(tmp_path, steps=3))  # no --iters: the run's own count, not the preset's 4
+    assert resumed.step == 2 and resumed.model.config.iters == 2
+    with pytest.raises(SlamPriorError, match="2 refinement iterations, not 3"):
+        Trainer(settings(tmp_path, steps=3, iters=3))
+
+
 def test_cli_passes_the_refinement_count():
     parser = argparse.ArgumentParser()
     add_arguments(parser)

@@ -238,12 +238,12 @@ class Trainer:
             raise SlamPriorError("trainer: give either init (all weights) or init_encoder, not both")
         if model is None and settings.init:
             model = load_checkpoint(settings.init)[0]  # a resume then replaces these weights by the saved ones
-            if settings.iters:
-                model.set_iterations(settings.iters)
         if model is None and settings.init_encoder:
             model = with_encoder_of(build_model(config), settings.init_encoder)
         if model is not None and model.config.name != config.name:
             raise SlamPriorError(f"trainer: the given model is a {model.config.name}, settings ask for {config.name}")
+        if model is not None and settings.iters:
+            model.set_iterations(settings.iters)
         self.model = (model if model is not None else build_model(config)).to(self.device)
         self.model = self.model.to(memory_format=torch.channels_last)  # faster convolutions on CPU (oneDNN)
         self.optimizer = torch.optim.AdamW(parameter_groups(self.model, settings.weight_decay), lr=settings.lr)
@@ -274,6 +274,11 @@ class Trainer:
                 f"{self.state_path}: holds a {saved.config}/{saved.cstm_mode} run, not "
                 f"{self.settings.config}/{self.settings.cstm_mode}; choose another --out folder"
             )
+        saved_iters = state.get("iters", self.model.config.iters)  # states from before the count was kept
+        if self.settings.iters and self.settings.iters != saved_iters:
+            raise SlamPriorError(f"{self.state_path}: holds a run with {saved_iters} refinement iterations, not "
+                                 f"{self.settings.iters}; choose another --out folder")
+        self.model.set_iterations(saved_iters)  # the count the run trained with, whatever --iters says now
         strict_load(self.model, state["model"], str(self.state_path))
         self.model.to(self.device)
         self.optimizer.load_state_dict(state["optimizer"])
@@ -297,7 +302,7 @@ class Trainer:
             "format": STATE_FORMAT, "settings": self.settings.as_dict(), "step": self.step, "epoch": self.epoch,
             "model": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
             "optimizer": self.optimizer.state_dict(), "schedule": self.schedule.state_dict(),
-            "history": self.history, "generator": self.generator.get_state(),
+            "history": self.history, "generator": self.generator.get_state(), "iters": self.model.config.iters,
         }
         atomic_write(self.state_path, lambda tmp: torch.save(state, tmp))
         atomic_write_text(self.out / "history.json", json.dumps(self.history, indent=1) + "\n")
