@@ -26,6 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from heldout_depth import labelled  # the same [LABEL=]PRIOR arguments (eval/ is the script's folder)
 
 from slam_prior.evaluation.report import machine_description
 from slam_prior.io.atomic import atomic_write_text
@@ -99,7 +100,7 @@ def bench(name: str, image: np.ndarray, warmup: int, runs: int, precision: str, 
             relative = np.abs(prior.infer(image, KITTI_K).depth / np.maximum(reference, 1e-6) - 1.0)
             deviation = float(np.median(relative)), float(np.quantile(relative, 0.99))
         rows.append({
-            "name": f"{name} ({label or tiny})" if name == "tiny" and tiny else name, "precision": precision,
+            "name": f"{name} ({label})" if name == "tiny" and tiny else name, "precision": precision,
             "deviation": deviation, "input": "×".join(map(str, prior.config.input_size)),
             "iters": prior.config.iters, "params": sum(p.numel() for p in prior.model.parameters()) / 1e6,
             "network_ms": 1000 * network[k][0], "infer_ms": 1000 * recipe[k][0],
@@ -135,8 +136,7 @@ def main() -> int:
     for threads in args.threads:
         torch.set_num_threads(threads)
         for name in args.models:
-            specs = [spec.rpartition("=")[::2] if spec else ("", None) for spec in
-                     (args.tiny if name == "tiny" else [None])]
+            specs = [labelled(spec) if spec else ("", None) for spec in (args.tiny if name == "tiny" else [None])]
             for precision in args.precisions:
                 runs = 4 * args.runs if name == "tiny" else args.runs
                 rows += [row | {"threads": threads}
