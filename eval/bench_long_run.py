@@ -23,6 +23,8 @@ import threading
 import time
 from pathlib import Path
 
+from slam_prior.evaluation.report import machine_description
+
 ROOT = Path(__file__).resolve().parents[1]
 STAGE_PATTERNS = {  # a fragment of the log line that starts a stage -> the stage (tracking starts at 0)
     "global BA:": "final BA + fill",
@@ -125,9 +127,7 @@ def plot(records: list[dict], path: Path) -> None:
 
 
 def machine() -> str:
-    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                  if line.startswith("model name")), platform.processor())
-    return f"{model}, {os.cpu_count()} cores, {platform.python_version()}"
+    return f"{machine_description()}, Python {platform.python_version()}"
 
 
 def report(records: list[dict], argv: list[str], frames: int, seed: int) -> str:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -74,10 +73,10 @@ def main() -> int:
                    "--width", str(args.width), "--height", str(args.height)]
         result = subprocess.run(command, check=True, capture_output=True, text=True)
         rows.append(json.loads(result.stdout.strip().splitlines()[-1]))
-    cpu_model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                      if line.startswith("model name")), platform.processor())
+    from slam_prior.evaluation.report import machine_description  # after OMP_NUM_THREADS is set
+
     lines = [
-        f"Machine: {cpu_model}, {os.cpu_count()} cores (shared); one raycasting thread, OMP_NUM_THREADS=1.",
+        f"Machine: {machine_description()} (shared); one raycasting thread, OMP_NUM_THREADS=1.",
         f"Images {args.width}×{args.height}; median of {args.runs} runs of {args.frames} frames.",
         "",
         "| scene | triangles | scene build s | frames/s (wall) | frames/s (CPU time) | RSS after imports MiB "

@@ -109,11 +109,13 @@ def run_slam(
     visualizer: Visualizer | None = None,
     device: str = "cpu",
     prefetch: bool = True,
+    precision: str = "auto",
 ) -> RunSummary:
     """Track every frame of `frames` (a sized, indexable sequence) and write the run folder if given.
 
     `prior`: "none", "gt", "noisy-gt", a DepthPrior checkpoint path or shipped name, or a callable
-    Frame -> DepthPrediction. `seed` seeds the noisy-gt prior. prefetch: load the next frames and predict
+    Frame -> DepthPrediction. `seed` seeds the noisy-gt prior; `device` and `precision` (auto, bf16, fp32)
+    are those of a network prior. prefetch: load the next frames and predict
     their depth in a background thread while the current one is tracked (`prior_seconds` is then the time
     tracking waited for the prior). A KeyboardInterrupt stops tracking; the frames tracked so far are
     finished and written, and the summary says `interrupted`.
@@ -121,7 +123,7 @@ def run_slam(
     config = config or SlamConfig()
     viz = visualizer or NullVisualizer()
     prior_name = prior if isinstance(prior, str) or prior is None else getattr(prior, "__name__", "custom")
-    predict = make_prior(prior, seed=seed, device=device) if isinstance(prior, str) else prior
+    predict = make_prior(prior, seed=seed, device=device, precision=precision) if isinstance(prior, str) else prior
     system = SlamSystem(config)
     prior_seconds = 0.0
     gt_poses, positions, interrupted = [], {}, False
@@ -301,6 +303,7 @@ class PipelineOptions:
     mesh_triangles: int | None = None  # decimate the written mesh to at most this many triangles
     viewer: str | None = None  # see slam_prior.viz.make_visualizer
     device: str = "cpu"  # of the depth network
+    precision: str = "auto"  # of the depth network: auto (bf16 where the device computes it natively), bf16, fp32
     progress: bool = True
     prefetch: bool = True  # predict the next frame's depth in a background thread while tracking
     rolling_shutter: float = 0.0  # s, row readout (first to last) of a rolling-shutter camera; > 0: track twice,
@@ -374,6 +377,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     def track(frames, corrected: bool, visualizer: Visualizer | None) -> RunSummary:
         return run_slam(frames, options.prior, options.slam, out, seed=options.seed, progress=options.progress,
                         visualizer=visualizer, device=options.device, prefetch=options.prefetch,
+                        precision=options.precision,
                         extra_settings={**settings, "rolling_shutter": options.rolling_shutter,
                                         "rolling_shutter_corrected": corrected})
 

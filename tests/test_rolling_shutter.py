@@ -33,12 +33,14 @@ def test_constant_rotation_rate_is_recovered_at_every_pose():
 
 
 def test_a_restart_jump_or_repeated_timestamps_give_no_rate():
-    stamps = np.array([0.0, 0.033, 0.066, 0.066, 0.1])
+    stamps = np.array([0.0, 0.033, 0.066, 0.1, 0.1])
     poses = np.tile(np.eye(4), (5, 1, 1))
     poses[2:, :3, :3] = rotation(np.array([0.0, 1.0, 0.0]))  # a 57° jump between two frames: a restart
+    poses[4, :3, :3] = poses[4, :3, :3] @ rotation(np.array([0.01, 0.0, 0.0]))  # a turn at the same time stamp
     rates = angular_velocities(Trajectory(stamps, poses))
-    assert np.all(np.linalg.norm(rates, axis=1) <= 10.0)
-    assert not np.any(rates[3])  # its neighbours share a timestamp
+    np.testing.assert_array_equal(rates[1:3], 0.0)  # the jump: 57° in 0.033-0.066 s is over MAX_RATE
+    np.testing.assert_allclose(rates[3], [0.01 / 0.034, 0.0, 0.0], atol=1e-9)  # only the turn, up to rounding
+    np.testing.assert_array_equal(rates[4], 0.0)  # its neighbours (itself and the frame before) share a time stamp
 
 
 def test_one_rate_per_frame_is_required():

@@ -9,6 +9,7 @@ import platform
 import subprocess
 from pathlib import Path
 
+from slam_prior.cpu import cpu_isa
 from slam_prior.evaluation.kitti import BinError, KittiResult
 from slam_prior.evaluation.odometry import OdometryResult
 from slam_prior.io.atomic import atomic_write_text
@@ -85,14 +86,14 @@ def kitti_markdown_table(per_sequence: dict[str, KittiResult], pooled: KittiResu
 
 
 def machine_description() -> str:
-    """CPU model name (from lscpu where available) and core count, for result files."""
+    """CPU model name (from lscpu where available), its vector ISA and core count, for result files."""
     model = platform.processor() or platform.machine()
     try:
         lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True, timeout=10).stdout
         model = next(line.split(":", 1)[1].strip() for line in lscpu.splitlines() if line.startswith("Model name"))
     except (OSError, subprocess.SubprocessError, StopIteration):
         pass
-    return f"{model}, {os.cpu_count()} logical CPUs"
+    return f"{model} ({cpu_isa()}), {os.cpu_count()} logical CPUs"
 
 
 def markdown_header(title: str, command: str) -> str:

@@ -4,11 +4,10 @@ AVX-512 BF16), fp32 elsewhere (MPS, older CPUs) or when asked."""
 from __future__ import annotations
 
 import contextlib
-import functools
-from pathlib import Path
 
 import torch
 
+from slam_prior.cpu import cpu_flags
 from slam_prior.errors import SlamPriorError
 
 
@@ -30,13 +29,9 @@ def resolve_device(device: str | torch.device) -> torch.device:
 PRECISIONS = ("auto", "bf16", "fp32")
 
 
-@functools.cache
 def cpu_has_native_bf16() -> bool:
     """True when this CPU computes bf16 matmuls natively (Linux flags amx_bf16 or avx512_bf16)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text().split()
-    except OSError:
-        return False
+    flags = cpu_flags()
     return "amx_bf16" in flags or "avx512_bf16" in flags
 
 
