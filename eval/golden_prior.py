@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import os
 import sys
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 import torch
 
 from slam_prior.camera import Pinhole
+from slam_prior.evaluation.report import machine_description
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.images import read_rgb
 from slam_prior.io.shared_data import shared_dir
@@ -103,7 +103,7 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     lines = ["# Golden-output agreement with the official Metric3D v2 implementation", "",
              f"Command: `.venv/bin/python eval/golden_prior.py {' '.join(sys.argv[1:])}` "
-             f"({args.threads} threads, {os.cpu_count()}-core CPU, fp32, torch {torch.__version__}).",
+             f"({args.threads} threads, fp32, torch {torch.__version__}).", f"Machine: {machine_description()}.",
              "Acceptance: max |impl − ref| ≤ 1e-4 × (max(ref) − min(ref)).", ""]
     for variant in args.variants:
         lines += report(variant)

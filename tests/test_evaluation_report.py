@@ -5,10 +5,17 @@ import json
 import pytest
 from planar_drive import planar_drive as drive
 
+from slam_prior.cpu import cpu_isa
 from slam_prior.evaluation.kitti import kitti_metric, kitti_metric_pooled
 from slam_prior.evaluation.odometry import evaluate_odometry
 from slam_prior.evaluation.plots import plot_segment_errors, plot_top_view, top_view_axes
-from slam_prior.evaluation.report import format_odometry_table, kitti_markdown_table, odometry_summary, write_json
+from slam_prior.evaluation.report import (
+    format_odometry_table,
+    kitti_markdown_table,
+    machine_description,
+    odometry_summary,
+    write_json,
+)
 
 KEYS = {"t_rel", "r_rel", "n_segments", "ate_rmse", "rpe_trans", "rpe_rot", "scale", "align"}
 
@@ -58,3 +65,17 @@ def test_plots_are_pngs(tmp_path):
         image = imread(path)
         assert image.shape[0] > 200 and image.shape[1] > 200
         assert image[..., :3].std() > 0.01  # something was drawn
+
+
+@pytest.mark.parametrize(("flags", "isa"), [
+    ({"avx2", "fma", "amx_bf16", "avx512f", "avx512_bf16"}, "AMX, AVX-512 bf16"),  # Sapphire Rapids and later
+    ({"avx2", "avx512f", "avx512_bf16"}, "AVX-512 bf16"),
+    ({"avx2", "avx512f"}, "AVX-512"),
+    ({"avx2", "fma"}, "AVX2"),  # an AMD EPYC of the Zen 2/3 kind
+])
+def test_result_files_name_the_widest_vector_isa(flags, isa):
+    assert cpu_isa(frozenset(flags)) == isa
+
+
+def test_machine_description_names_the_isa_of_this_cpu():
+    assert f"({cpu_isa()})" in machine_description()

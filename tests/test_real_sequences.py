@@ -1,8 +1,10 @@
 """End to end on the real sequences of ../shared/data/real (skipped without them): KITTI odometry 06 and 01
 heads (monocular, grayscale camera 0) and the TUM RGB-D fr1/rpy head (RGB-D with the sensor depth, and
 monocular), each with its loader's rolling-shutter readout as `slam-prior run` uses it (TUM fr1: 0.025 s).
-Bounds sit just above what the pipeline measures today (eval/results/slam_real.md), so that a regression
-shows; issue-level targets are tracked in the benchmark, not here."""
+Each bound sits above the largest ATE that eval/results/robustness.md measured for the case under changes that
+no user would call different (1 or 2 threads, σ = 1 grey-level noise, JPEG 95, the AVX2 kernels), so that it
+holds on either kind of CPU; a regression beyond that spread shows. Issue-level targets are tracked in the
+benchmarks, not here."""
 
 from __future__ import annotations
 
@@ -11,13 +13,13 @@ import pytest
 from slam_prior.datasets import open_dataset
 from slam_prior.pipeline import PipelineOptions, run_pipeline
 
-CASES = [  # folder under data/real, loader options, prior, alignment, measured ATE m, bound m
-    ("kitti_odometry_slices/sequences/06", {"kind": "kitti", "camera": 0}, "none", "sim3", 0.126, 0.2),
-    # 2 % of its 51.8 m path is 1.04 m (eval/results/slam_real.md)
-    ("kitti_odometry_slices/sequences/01", {"kind": "kitti", "camera": 0}, "none", "sim3", 0.899, 1.25),
-    # the rolling-shutter correction took these from 0.054 and 0.019 m (eval/results/rolling_shutter.md)
-    ("tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "gt", "none", 0.015, 0.025),
-    ("tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "none", "sim3", 0.006, 0.012),
+CASES = [  # folder under data/real, loader options, prior, alignment, measured ATE range m, bound m
+    ("kitti_odometry_slices/sequences/06", {"kind": "kitti", "camera": 0}, "none", "sim3", "0.093-0.125", 0.2),
+    # 3 % of its 51.8 m path is 1.55 m
+    ("kitti_odometry_slices/sequences/01", {"kind": "kitti", "camera": 0}, "none", "sim3", "0.69-1.25", 1.6),
+    ("tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "gt", "none", "0.014-0.015", 0.025),
+    # two modes, ~0.006 and ~0.021 m: which one a run lands in is decided by rounding (robustness.md)
+    ("tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "none", "sim3", "0.005-0.022", 0.03),
 ]
 
 

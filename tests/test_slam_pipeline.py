@@ -57,9 +57,10 @@ def test_run_config_replays_a_run(tmp_path, capsys):
     folder = _image_folder(tmp_path / "images")
     first = tmp_path / "first"
     assert main(["run", str(folder), "--fx", "185", "--stride", "2", "--keyframe-flow", "3", "--no-global-ba",
-                 "--no-map", "--no-prefetch", "--out", str(first)]) == 0
+                 "--no-map", "--no-prefetch", "--precision", "fp32", "--out", str(first)]) == 0
     saved = yaml.safe_load((first / "config.yaml").read_text())
     assert saved["dataset"]["fx"] == 185 and saved["dataset"]["stride"] == 2 and saved["prefetch"] is False
+    assert saved["precision"] == "fp32"
     assert saved["slam"]["keyframe_flow"] == 3 and saved["slam"]["run_global_ba"] is False
     again = tmp_path / "again"
     assert main(["run", "--config", str(first / "config.yaml"), "--out", str(again)]) == 0
@@ -69,11 +70,29 @@ def test_run_config_replays_a_run(tmp_path, capsys):
     # options given with --config override the recorded ones, back to their defaults too
     third = tmp_path / "third"
     assert main(["run", "--config", str(first / "config.yaml"), "--keyframe-flow", "5", "--global-ba",
-                 "--stride", "1", "--prefetch", "--out", str(third)]) == 0
+                 "--stride", "1", "--prefetch", "--precision", "auto", "--out", str(third)]) == 0
     changed = yaml.safe_load((third / "config.yaml").read_text())
     assert changed["slam"]["keyframe_flow"] == 5 and changed["slam"]["run_global_ba"] is True
     assert changed["dataset"]["stride"] == 1 and changed["dataset"]["fx"] == 185 and changed["prefetch"] is True
     assert changed["map"] is False and len(read_kitti(third / "trajectory_kitti.txt")) == 6
+    assert changed["precision"] == "auto"
+
+
+def test_the_run_precision_reaches_the_network_prior(tmp_path, monkeypatch):
+    import slam_prior.pipeline as pipeline
+
+    asked = {}
+
+    def make_prior(name, **settings):
+        asked.update(settings, name=name)
+        return None  # monocular: the run goes on without a prior
+
+    monkeypatch.setattr(pipeline, "make_prior", make_prior)
+    seq = frames(Street(1), drive(3), camera=SMALL)
+    options = pipeline.PipelineOptions(prior="tiny-synth", precision="fp32", map=False, progress=False,
+                                       slam=SlamConfig(height=96, run_global_ba=False))
+    pipeline.run_pipeline(seq, options, tmp_path / "run")
+    assert asked["name"] == "tiny-synth" and asked["precision"] == "fp32" and asked["device"] == "cpu"
 
 
 def test_run_config_of_an_older_version_replays(tmp_path, capsys):
