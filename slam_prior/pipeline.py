@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import yaml
-from tqdm import tqdm
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.evaluation.odometry import evaluate_odometry
@@ -35,8 +34,9 @@ from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_
 from slam_prior.mapping.export import simplify_mesh
 from slam_prior.mapping.multiview import KeyframeSweep
 from slam_prior.mapping.prior_depth import CorrectedPriorDepths, KeyframePriors
-from slam_prior.prefetch import frames_with_predictions
+from slam_prior.prefetch import PendingPrediction, frames_with_predictions
 from slam_prior.priors import Prior, make_prior
+from slam_prior.progress import Progress
 from slam_prior.slam import SlamConfig, SlamResult, SlamSystem
 from slam_prior.types import Frame, Trajectory
 from slam_prior.viz import NullVisualizer, Visualizer, make_visualizer
@@ -44,6 +44,7 @@ from slam_prior.viz import NullVisualizer, Visualizer, make_visualizer
 logger = logging.getLogger(__name__)
 
 RECONSTRUCTION_THRESHOLD_VOXELS = 2.0  # F-score threshold, in map resolutions
+PRIOR_FRAMES = ("keyframes", "all")  # the frames the depth prior runs on
 
 
 @dataclass
@@ -62,6 +63,7 @@ class RunSummary:
     interrupted: bool = False
     gt_frames: np.ndarray | None = None  # positions in `trajectory` of the ground truth's poses
     keyframe_priors: KeyframePriors | None = None  # the depth prior of the keyframes (for the map)
+    prior_frames: int = 0  # frames the depth prior ran on
 
     def keyframe_positions(self) -> np.ndarray:
         """Positions in the input sequence (and in `trajectory`) of the keyframes, in keyframe order. The map
@@ -110,14 +112,18 @@ def run_slam(
     device: str = "cpu",
     prefetch: bool = True,
     precision: str = "auto",
+    prior_frames: str = "keyframes",
 ) -> RunSummary:
     """Track every frame of `frames` (a sized, indexable sequence) and write the run folder if given.
 
     `prior`: "none", "gt", "noisy-gt", a DepthPrior checkpoint path or shipped name, or a callable
     Frame -> DepthPrediction. `seed` seeds the noisy-gt prior; `device` and `precision` (auto, bf16, fp32)
-    are those of a network prior. prefetch: load the next frames and predict
-    their depth in a background thread while the current one is tracked (`prior_seconds` is then the time
-    tracking waited for the prior). A KeyboardInterrupt stops tracking; the frames tracked so far are
+    are those of a network prior. prior_frames: "keyframes" runs the prior only on the frames that become
+    keyframes (the ones the BA and the map use), when the tracker asks for it; "all" on every frame, in
+    batches ahead of the tracker (the live view then shows every frame's depth). prefetch: load the next
+    frames (and, for "all", predict their depth) in a background thread while the current one is tracked
+    (`prior_seconds`: the time tracking waited for frames and the prior, and that of on-demand predictions).
+    A KeyboardInterrupt stops tracking; the frames tracked so far are
     finished and written, and the summary says `interrupted`.
     """
     config = config or SlamConfig()
@@ -129,12 +135,21 @@ def run_slam(
     gt_poses, positions, interrupted = [], {}, False
     keyframe_priors = None
     batch = getattr(predict, "batch_size", 1)  # network priors predict several frames per forward pass
-    with (closing(frames_with_predictions(frames, predict, prefetch, batch)) as stream,  # closing stops the worker
-          tqdm(total=len(frames), unit="frame", desc="slam", disable=not progress) as bar):
+    if prior_frames not in PRIOR_FRAMES:
+        raise SlamPriorError(f"prior frames {prior_frames!r}: use one of {', '.join(PRIOR_FRAMES)}")
+    on_demand = prior_frames == "keyframes"
+    predicted = 0
+    stream = frames_with_predictions(frames, predict, prefetch, batch, on_demand)
+    with (closing(stream),  # closing stops the worker
+          Progress(total=len(frames), unit="frame", desc="slam", enabled=progress) as bar):
         try:
             for n, (frame, prediction, waited) in enumerate(stream):
                 prior_seconds += waited
                 system.track(frame, prediction)
+                if isinstance(prediction, PendingPrediction):
+                    prior_seconds += prediction.seconds
+                    prediction = prediction() if prediction.made else None
+                predicted += prediction is not None
                 positions[frame.index] = n
                 gt_poses.append(frame.gt_pose)
                 pose, is_keyframe = system.live_pose()
@@ -146,7 +161,8 @@ def run_slam(
                 viz.log_frame(frame, prediction)
                 viz.log_pose(frame, pose, is_keyframe)
                 bar.update(1)
-                bar.set_postfix(track_fps=f"{system.stats['frames'] / max(system.stats['track_seconds'], 1e-9):.1f}")
+                bar.set_postfix_str(f"track {system.stats['frames'] / max(system.stats['track_seconds'], 1e-9):.1f} "
+                                    "frames/s")
         except KeyboardInterrupt:
             if not positions:
                 raise
@@ -165,7 +181,7 @@ def run_slam(
         settings.update(extra_settings or {})
         out = write_run(out_dir, trajectory, settings)
     return RunSummary(out, result, trajectory, fps, prior_seconds, result.stats["terminate_seconds"],
-                      ground_truth, positions, interrupted, gt_frames, keyframe_priors)
+                      ground_truth, positions, interrupted, gt_frames, keyframe_priors, predicted)
 
 
 def ground_truth_at(trajectory: Trajectory, gt_poses: Sequence[np.ndarray | None]) -> tuple[Trajectory | None,
@@ -304,6 +320,7 @@ class PipelineOptions:
     viewer: str | None = None  # see slam_prior.viz.make_visualizer
     device: str = "cpu"  # of the depth network
     precision: str = "auto"  # of the depth network: auto (bf16 where the device computes it natively), bf16, fp32
+    prior_frames: str = "keyframes"  # the frames the depth prior runs on: keyframes (those that use it) or all
     progress: bool = True
     prefetch: bool = True  # predict the next frame's depth in a background thread while tracking
     rolling_shutter: float = 0.0  # s, row readout (first to last) of a rolling-shutter camera; > 0: track twice,
@@ -353,7 +370,7 @@ def speed_summary(summary: RunSummary) -> dict:
     frames = len(summary.positions)
     track_seconds = frames / max(summary.tracking_fps, 1e-9)
     total = track_seconds + summary.prior_seconds + summary.terminate_seconds
-    return {"frames": frames, "keyframes": len(summary.result.keyframe_indices),
+    return {"frames": frames, "keyframes": len(summary.result.keyframe_indices), "prior_frames": summary.prior_frames,
             "tracking_fps": summary.tracking_fps, "prior_seconds": summary.prior_seconds,
             "final_ba_seconds": summary.terminate_seconds, "overall_fps": frames / max(total, 1e-9)}
 
@@ -377,7 +394,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     def track(frames, corrected: bool, visualizer: Visualizer | None) -> RunSummary:
         return run_slam(frames, options.prior, options.slam, out, seed=options.seed, progress=options.progress,
                         visualizer=visualizer, device=options.device, prefetch=options.prefetch,
-                        precision=options.precision,
+                        precision=options.precision, prior_frames=options.prior_frames,
                         extra_settings={**settings, "rolling_shutter": options.rolling_shutter,
                                         "rolling_shutter_corrected": corrected})
 
@@ -395,6 +412,8 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
                 frames = UnrolledFrames(frames, angular_velocities(first.trajectory), options.rolling_shutter)
         if summary is None:
             summary = track(frames, options.rolling_shutter > 0, viz)
+            if options.rolling_shutter > 0:
+                summary.prior_frames += first.prior_frames  # the prior ran in both passes
         viz.log_trajectory("estimate", summary.trajectory)
         written = (write_map(summary, frames, options.voxel_size, out, viz, options.map_depth, options.mesh_triangles)
                    if options.map else None)

@@ -106,3 +106,20 @@ def test_the_worker_works_one_batch_ahead():
         if frame == 0:
             assert prior.started[4].wait(timeout=10.0)  # the next batch started without the caller asking
             assert not prior.started[8].is_set()  # one batch ahead, no more
+
+
+@pytest.mark.parametrize("prefetch", [True, False])
+def test_on_demand_predicts_only_the_frames_asked_for_once_each(prefetch):
+    prior = Recorder(6)
+    asked = {1, 4}
+    got = {}
+    for frame, pending, _ in frames_with_predictions(list(range(6)), prior, prefetch, batch=4, on_demand=True):
+        if frame in asked:
+            got[frame] = (pending(), pending())  # the second call returns the kept result
+        assert pending.made == (frame in asked)
+    assert got == {1: ("depth of 1", "depth of 1"), 4: ("depth of 4", "depth of 4")}
+    assert prior.calls == [1, 4]
+
+
+def test_on_demand_without_a_prior_gives_none():
+    assert [p for _, p, _ in frames_with_predictions(list(range(3)), None, on_demand=True)] == [None, None, None]

@@ -57,10 +57,10 @@ def test_run_config_replays_a_run(tmp_path, capsys):
     folder = _image_folder(tmp_path / "images")
     first = tmp_path / "first"
     assert main(["run", str(folder), "--fx", "185", "--stride", "2", "--keyframe-flow", "3", "--no-global-ba",
-                 "--no-map", "--no-prefetch", "--precision", "fp32", "--out", str(first)]) == 0
+                 "--no-map", "--no-prefetch", "--precision", "fp32", "--prior-frames", "all", "--out", str(first)]) == 0
     saved = yaml.safe_load((first / "config.yaml").read_text())
     assert saved["dataset"]["fx"] == 185 and saved["dataset"]["stride"] == 2 and saved["prefetch"] is False
-    assert saved["precision"] == "fp32"
+    assert saved["precision"] == "fp32" and saved["prior_frames"] == "all"
     assert saved["slam"]["keyframe_flow"] == 3 and saved["slam"]["run_global_ba"] is False
     again = tmp_path / "again"
     assert main(["run", "--config", str(first / "config.yaml"), "--out", str(again)]) == 0
@@ -75,7 +75,7 @@ def test_run_config_replays_a_run(tmp_path, capsys):
     assert changed["slam"]["keyframe_flow"] == 5 and changed["slam"]["run_global_ba"] is True
     assert changed["dataset"]["stride"] == 1 and changed["dataset"]["fx"] == 185 and changed["prefetch"] is True
     assert changed["map"] is False and len(read_kitti(third / "trajectory_kitti.txt")) == 6
-    assert changed["precision"] == "auto"
+    assert changed["precision"] == "auto" and changed["prior_frames"] == "all"
 
 
 def test_the_run_precision_reaches_the_network_prior(tmp_path, monkeypatch):
@@ -120,3 +120,48 @@ def test_run_config_that_is_not_a_run_config_is_an_input_error(tmp_path, capsys)
     assert "'dataset' section is not a mapping" in capsys.readouterr().err
     assert main(["run", "--fx", "100"]) == 2
     assert "give the sequence PATH" in capsys.readouterr().err
+
+
+class CountingPrior:
+    """The ground-truth depth, counting the frames it is asked for."""
+
+    def __init__(self):
+        self.frames = []
+
+    def __call__(self, frame):
+        from slam_prior.priors import ground_truth_prior
+
+        self.frames.append(frame.index)
+        return ground_truth_prior(frame)
+
+
+def test_the_prior_runs_only_on_keyframes_and_the_result_is_the_same(tmp_path):
+    seq = frames(Street(1), drive(10), camera=SMALL)
+    config = SlamConfig(height=96, keyframe_flow=2.0)
+    every, keyframes_only = CountingPrior(), CountingPrior()
+    a = run_slam(seq, every, config, progress=False, prior_frames="all")
+    b = run_slam(seq, keyframes_only, config, progress=False, prior_frames="keyframes")
+    assert every.frames == list(range(10)) and a.prior_frames == 10
+    assert keyframes_only.frames == list(b.result.keyframe_indices) and b.prior_frames == len(keyframes_only.frames)
+    assert len(keyframes_only.frames) < 10
+    np.testing.assert_array_equal(a.result.keyframe_indices, b.result.keyframe_indices)
+    np.testing.assert_array_equal(a.trajectory.poses, b.trajectory.poses)  # a deterministic prior: bit for bit
+    assert b.keyframe_priors.indices == set(b.result.keyframe_indices.tolist())  # what the map fuses
+    a.keyframe_priors.close()
+    b.keyframe_priors.close()
+
+
+def test_an_on_demand_prediction_is_not_tracking_time():
+    import time
+
+    from slam_prior.priors import ground_truth_prior
+    from slam_prior.slam import SlamSystem
+
+    def slow(frame):
+        return lambda: (time.sleep(0.3), ground_truth_prior(frame))[1]
+
+    seq = frames(Street(1), drive(2), camera=SMALL)
+    system = SlamSystem(SlamConfig(height=96))
+    system.track(seq[0], slow(seq[0]))  # the first frame is a keyframe: its prior is made
+    assert bool((system.buffer.alpha[0] > 0).any())
+    assert system.stats["track_seconds"] < 0.3

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from slam_prior.camera import Pinhole
 from slam_prior.datasets.intrinsics import resolve_image_intrinsics
@@ -17,6 +16,7 @@ from slam_prior.errors import SlamPriorError
 from slam_prior.io.atomic import atomic_write, atomic_write_text
 from slam_prior.io.images import KITTI_DEPTH_SCALE, read_rgb, write_depth_png, write_normal_png, write_rgb
 from slam_prior.metrology import measure_distance, parse_pixel_pair
+from slam_prior.progress import Progress
 from slam_prior.types import DepthPrediction
 
 HELP = "predict metric depth and surface normals for images; measure distances between pixels"
@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     prior = DepthPrior.load(args.prior, device=args.device)
     out = Path(args.out) if args.out else None
     summary = []
-    for path in tqdm(args.images, desc="depth", unit="image", disable=len(args.images) < 2):
+    for path in Progress(args.images, desc="depth", unit="image", enabled=len(args.images) > 1):
         path = Path(path)
         rgb = read_rgb(path)
         options = {"fx": args.fx, "fy": args.fy, "cx": args.cx, "cy": args.cy}

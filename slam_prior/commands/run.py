@@ -20,7 +20,7 @@ HELP = "run the metric-prior SLAM pipeline on an image sequence or video"
 RUN_OPTIONS = {"prior": ("prior", "none"), "seed": ("seed", 0), "map": ("map", True), "voxel": ("voxel_size", None),
                "map_depth": ("map_depth", "prior"), "mesh_triangles": ("mesh_triangles", None),
                "prefetch": ("prefetch", True), "device": ("device", "cpu"),
-               "precision": ("precision", "auto"),
+               "precision": ("precision", "auto"), "prior_frames": ("prior_frames", "keyframes"),
                "rolling_shutter": ("rolling_shutter", None)}
 # option -> SlamConfig field (None: keep the replayed or default config's value)
 SLAM_OPTIONS = {"keyframe_flow": "keyframe_flow", "flow_preset": "flow_preset", "prior_alpha": "prior_alpha",
@@ -54,6 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     slam.add_argument("--precision", choices=["auto", "bf16", "fp32"],
                       help="arithmetic of the depth network: auto (default: bf16 autocast on CUDA and on CPUs with "
                            "native bf16, AMX or AVX-512 bf16; fp32 elsewhere), bf16 or fp32")
+    slam.add_argument("--prior-frames", choices=["keyframes", "all"],
+                      help="frames the depth prior runs on: keyframes (default; the BA and the map use only "
+                           "theirs) or all (ahead of the tracker, in batches; the live view then shows every "
+                           "frame's depth)")
     slam.add_argument("--rolling-shutter", type=float, metavar="SECONDS",
                       help="row readout time of a rolling-shutter camera (first row to last): > 0 tracks twice, "
                            "the second time on frames corrected for the rotation rates of the first; 0 for a "
@@ -138,12 +142,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"rolling shutter: readout {readout:g} s, corrected in a second tracking pass (--rolling-shutter 0: off)")
     options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=args.map,
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device, precision=args.precision,
+                              prior_frames=args.prior_frames,
                               prefetch=args.prefetch, map_depth=args.map_depth,
                               mesh_triangles=args.mesh_triangles, rolling_shutter=readout)
     result = run_pipeline(dataset, options, args.out,
                           extra_settings={"dataset": dataset_settings(args), "prefetch": options.prefetch,
                                           "device": options.device,
-                                          "precision": options.precision})
+                                          "precision": options.precision, "prior_frames": options.prior_frames})
     summary = result.summary
     print(f"{len(summary.trajectory)} frames, {len(summary.result.keyframe_indices)} keyframes, "
           f"tracking {summary.tracking_fps:.1f} frames/s (depth prior excluded), "

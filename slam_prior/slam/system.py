@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass
 
 import cv2
@@ -177,6 +177,7 @@ class SlamSystem:
         self._start_seed: np.ndarray | None = None  # matches of the frame before, while a segment starts
         self._unmatched = 0  # consecutive unmatched frames
         self._no_velocity: set[int] = set()  # keyframes placed by relocalisation
+        self._prior_wait = [0.0, 0.0]  # wall and CPU seconds of on-demand predictions in this track()
         self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
                       "unmatched_frames": 0, "relocalised": 0, "waited_for_parallax": 0,
                       "started_without_parallax": 0, "track_seconds": 0.0,
@@ -254,27 +255,42 @@ class SlamSystem:
         rel = se3.log(se3.compose(b.poses[k], se3.inverse(b.poses[k - 1])))
         return se3.compose(se3.exp(min(max(ratio, 0.0), 3.0) * rel), b.poses[k])
 
-    def _add_keyframe(self, frame, features, pose, prior, alpha) -> int:
+    def _resolve(self, prediction) -> DepthPrediction | None:
+        """The prediction itself, or, for one made on demand (a callable), its result; the time it takes is
+        kept out of the tracking time."""
+        if not callable(prediction):
+            return prediction
+        start, start_cpu = time.perf_counter(), time.process_time()
+        value = prediction()
+        self._prior_wait[0] += time.perf_counter() - start
+        self._prior_wait[1] += time.process_time() - start_cpu
+        return value
+
+    def _add_keyframe(self, frame, features, pose, prediction) -> int:
+        prior, alpha = self._prior(self._resolve(prediction))
         last = self.buffer.count - 1 if self.buffer.count else None
         disps = self._initial_disps(prior, last)
         k = self.buffer.append(frame.index, frame.timestamp, self.segment, features, pose, disps, prior, alpha)
         self.stats["keyframes"] += 1
         return k
 
-    def track(self, frame: Frame, prediction: DepthPrediction | None = None) -> None:
-        """Process the next frame (in time order), with an optional depth prior for it."""
+    def track(self, frame: Frame, prediction: DepthPrediction | Callable[[], DepthPrediction | None] | None = None,
+              ) -> None:
+        """Process the next frame (in time order), with an optional depth prior for it: a prediction, or a
+        callable that makes it, called only if the frame becomes a keyframe (the decision does not depend on
+        the frame's own prior); the time it takes is not tracking time."""
         start, start_cpu = time.perf_counter(), time.process_time()
+        self._prior_wait = [0.0, 0.0]
         self._track(frame, prediction)
-        self.stats["track_seconds"] += time.perf_counter() - start
-        self.stats["track_cpu_seconds"] += time.process_time() - start_cpu
+        self.stats["track_seconds"] += time.perf_counter() - start - self._prior_wait[0]
+        self.stats["track_cpu_seconds"] += time.process_time() - start_cpu - self._prior_wait[1]
 
-    def _track(self, frame: Frame, prediction: DepthPrediction | None) -> None:
+    def _track(self, frame: Frame, prediction) -> None:
         rgb = self._working_image(frame)
         features = self.source.features(rgb)
-        prior, alpha = self._prior(prediction)
         self.stats["frames"] += 1
         if self.buffer.count == 0:
-            k = self._add_keyframe(frame, features, lie.identity(1)[0], prior, alpha)
+            k = self._add_keyframe(frame, features, lie.identity(1)[0], prediction)
             self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
             return
         last = self.buffer.count - 1
@@ -293,11 +309,11 @@ class SlamSystem:
             if motion.matched < self.config.min_matched and not starting:
                 last, motion = self._relocalise(last, features, motion)
             if motion.matched < self.config.min_matched:
-                self._unmatched_frame(frame, features, last, motion, prior, alpha)
+                self._unmatched_frame(frame, features, last, motion, prediction)
                 return
             self._unmatched = 0
             if last != self.buffer.count - 1:  # relocalised against an older keyframe: far from the last one
-                k = self._add_keyframe(frame, features, motion.pose, prior, alpha)
+                k = self._add_keyframe(frame, features, motion.pose, prediction)
                 self._no_velocity.add(k)  # the step from the last keyframe is no motion to extrapolate
                 # no extra edge to the keyframe it matched: one tried on the test street's 12 m set-back
                 # placed the following frames 3.5 m off instead of 0.05 m; proximity edges find it when close
@@ -311,12 +327,12 @@ class SlamSystem:
             else:
                 pose = None
             if pose is not None:
-                k = self._add_keyframe(frame, features, pose, prior, alpha)
+                k = self._add_keyframe(frame, features, pose, prediction)
                 self.frontend.add_keyframe(k)
                 last, is_keyframe = k, True
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, is_keyframe))
 
-    def _unmatched_frame(self, frame: Frame, features, last: int, motion: Motion, prior, alpha) -> None:
+    def _unmatched_frame(self, frame: Frame, features, last: int, motion: Motion, prediction) -> None:
         """Record a frame no keyframe matched: skipped (its pose comes from the filler), or, as the
         `lost_after`-th in a row, the first keyframe of a new segment at the last pose."""
         if self._unmatched + 1 < self.config.lost_after:
@@ -334,7 +350,7 @@ class SlamSystem:
             "frame %d: tracking lost (%.0f%% of pixels matched, %d frames in a row); starting segment %d at the "
             "last pose", frame.index, 100 * motion.matched, self.config.lost_after, self.segment,
         )
-        k = self._add_keyframe(frame, features, self.buffer.poses[last].clone(), prior, alpha)
+        k = self._add_keyframe(frame, features, self.buffer.poses[last].clone(), prediction)
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
 
     def _relocalise(self, last: int, features, motion: Motion) -> tuple[int, Motion]:

@@ -23,12 +23,12 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
-from tqdm import tqdm
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.io.atomic import atomic_write, atomic_write_text
 from slam_prior.io.images import KITTI_DEPTH_SCALE, write_depth_png, write_label_png, write_normal_png, write_rgb
 from slam_prior.io.trajectory import write_kitti
+from slam_prior.progress import Progress
 from slam_prior.synthetic.sequence import SyntheticSequence
 
 log = logging.getLogger(__name__)
@@ -75,7 +75,7 @@ def write_kitti_layout(sequence: SyntheticSequence, out_root: str | Path, sequen
     if len(todo) < len(sequence):
         log.info("%s: %d of %d frames already written; rendering the rest", folder, len(sequence) - len(todo),
                  len(sequence))
-    for i in tqdm(todo, desc=f"synth {sequence.scene}", unit="frame", disable=not progress):
+    for i in Progress(todo, desc=f"synth {sequence.scene}", unit="frame", enabled=progress):
         frame = sequence[i]
         name = f"{i:06d}.png"
         depth = np.where(frame.gt_depth < MAX_PNG_DEPTH, frame.gt_depth, 0.0)

@@ -28,11 +28,11 @@ import json
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.io.atomic import atomic_write, atomic_write_text
 from slam_prior.io.shard_format import FORMAT, INDEX_FILE
+from slam_prior.progress import Progress
 from slam_prior.synthetic.sequence import make_sequence
 
 IMAGE_SIZES = ((640, 192), (512, 160), (640, 480), (512, 384), (320, 240), (640, 360), (512, 288))
@@ -73,7 +73,7 @@ def write_training_shards(out_dir: str | Path, n_clips: int, frames_per_clip: in
                 k: index[k] for k in ("format", "seed", "frames_per_clip")}:
             raise SlamPriorError(f"{index_path}: shards of other settings are here; choose another folder or delete it")
         written = {entry["file"]: entry for entry in previous["clips"]}
-    for entry in tqdm(clip_plan(seed, n_clips, frames_per_clip), desc="shards", unit="clip", disable=not progress):
+    for entry in Progress(clip_plan(seed, n_clips, frames_per_clip), desc="shards", unit="clip", enabled=progress):
         path = out_dir / entry["file"]
         if path.is_file() and entry["file"] in written:  # finished by an earlier run: not even the scene is built
             index["clips"].append(written[entry["file"]])

@@ -30,7 +30,6 @@ import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
-from tqdm import tqdm
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.evaluation.depth import depth_metrics
@@ -39,6 +38,7 @@ from slam_prior.prior import build_model, get_config
 from slam_prior.prior.checkpoint import load_checkpoint, save_checkpoint, strict_load
 from slam_prior.prior.config import ModelConfig
 from slam_prior.prior.device import autocast, resolve_device
+from slam_prior.progress import Progress
 from slam_prior.train.data import Augmentation, ShardDataset, read_index, split_clips
 from slam_prior.train.objective import LossSettings, sequence_loss
 
@@ -357,7 +357,7 @@ class Trainer:
     def run(self) -> dict:
         """Train until `settings.steps` (or `settings.time_limit`); return the last logged record."""
         s = self.settings
-        bar = tqdm(total=s.steps, initial=self.step, desc="train", unit="step", disable=not self.ranks.main)
+        bar = Progress(total=s.steps, initial=self.step, desc="train", unit="step", enabled=self.ranks.main)
         record, window, started = {}, [], time.perf_counter()
         done = self.step >= s.steps
         while not done:
@@ -376,7 +376,7 @@ class Trainer:
                         self._barrier()
                     self.history.append(record)
                     if self.ranks.main:
-                        bar.set_postfix(loss=f"{record['loss']:.3f}", abs_rel=record.get("abs_rel", math.nan))
+                        bar.set_postfix_str(f"loss {record['loss']:.3f}, abs_rel {record.get('abs_rel', math.nan):.3f}")
                         log.info("%s", json.dumps(record))
                 if self.step % s.save_every == 0 or done:
                     self.save()

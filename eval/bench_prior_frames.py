@@ -1,0 +1,66 @@
+"""The depth prior on every frame against only on the keyframes (`--prior-frames all | keyframes`): the
+frames it runs on, the ATE and the overall rate, side by side in one process, on the real sequences of
+../shared/data/real (KITTI 06 / 01 heads and the TUM fr1/rpy head with `tiny-synth`; TUM also with its
+sensor depth) and the demo drive (tiny-synth, noisy-gt).
+
+    .venv/bin/python eval/bench_prior_frames.py --results eval/results/prior_frames.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from slam_prior.datasets import open_dataset
+from slam_prior.evaluation.report import markdown_header
+from slam_prior.io.atomic import atomic_write_text
+from slam_prior.io.shared_data import shared_dir
+from slam_prior.pipeline import PipelineOptions, run_pipeline
+
+REAL = shared_dir() / "data" / "real"
+CASES = (  # name, folder, loader options, prior
+    ("KITTI 06 head", REAL / "kitti_odometry_slices/sequences/06", {"kind": "kitti", "camera": 0}, "tiny-synth"),
+    ("KITTI 01 head", REAL / "kitti_odometry_slices/sequences/01", {"kind": "kitti", "camera": 0}, "tiny-synth"),
+    ("TUM fr1/rpy head", REAL / "tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "gt"),
+    ("TUM fr1/rpy head", REAL / "tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "tiny-synth"),
+    ("demo drive", Path("runs/demo/data/sequences/00"), {"kind": "kitti"}, "tiny-synth"),
+    ("demo drive", Path("runs/demo/data/sequences/00"), {"kind": "kitti"}, "noisy-gt"),
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("runs/bench_prior_frames"))
+    parser.add_argument("--results", type=Path, default=Path("eval/results/prior_frames.md"))
+    args = parser.parse_args(argv)
+    text = markdown_header("The depth prior on every frame or only on the keyframes",
+                           "python eval/bench_prior_frames.py " + " ".join(sys.argv[1:] if argv is None else argv))
+    text += ("| sequence | prior | prior frames | frames | share | ATE m (all) | ATE m (keyframes) | ATE change | "
+             "overall frames/s (all) | overall frames/s (keyframes) |\n"
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")
+    for name, folder, options, prior in CASES:
+        if not folder.is_dir():
+            print(f"{folder} not found: {name} skipped", file=sys.stderr)
+            continue
+        frames = open_dataset(folder, **options)
+        runs = {}
+        for which in ("all", "keyframes"):
+            run = PipelineOptions(prior=prior, map=False, progress=False, prior_frames=which,
+                                  rolling_shutter=frames.rolling_shutter_readout)
+            runs[which] = run_pipeline(frames, run, args.out / f"{folder.name}_{prior}_{which}").metrics
+        a, k = runs["all"], runs["keyframes"]
+        ate_a, ate_k = a["trajectory"]["ate_rmse"], k["trajectory"]["ate_rmse"]
+        n, used = k["speed"]["frames"], k["speed"]["prior_frames"]
+        line = (f"| {name} | {prior} | {used} | {n} | {100 * used / n:.0f} % | {ate_a:.4f} | {ate_k:.4f} | "
+                f"{100 * (ate_k - ate_a) / ate_a:+.1f} % | {a['speed']['overall_fps']:.1f} | "
+                f"{k['speed']['overall_fps']:.1f} |")
+        text += line + "\n"
+        print(line, flush=True)
+    atomic_write_text(args.results, text)
+    print(f"wrote {args.results}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
