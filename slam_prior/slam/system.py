@@ -208,16 +208,20 @@ class SlamSystem:
         shrink = size[0] < frame.rgb.shape[1]
         return cv2.resize(frame.rgb, size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
 
+    def _check_size(self, prediction: DepthPrediction) -> None:
+        shape = np.shape(prediction.depth)
+        if shape != (self.input_camera.height, self.input_camera.width):
+            raise SlamPriorError(
+                f"depth prior is {shape[1]}×{shape[0]} but the image is "
+                f"{self.input_camera.width}×{self.input_camera.height}; predict at the input size"
+            )
+
     def _prior(self, prediction: DepthPrediction | None) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         """Prior inverse depth and weight at the BA resolution (block means, pixel centres aligned)."""
         if prediction is None:
             return None, None
+        self._check_size(prediction)
         depth = np.asarray(prediction.depth, dtype=np.float64)
-        if depth.shape != (self.input_camera.height, self.input_camera.width):
-            raise SlamPriorError(
-                f"depth prior is {depth.shape[1]}×{depth.shape[0]} but the image is "
-                f"{self.input_camera.width}×{self.input_camera.height}; predict at the input size"
-            )
         valid = np.isfinite(depth) & (depth > 0)
         conf = np.ones_like(depth)
         if self.config.prior_confidence and prediction.confidence is not None:
@@ -287,6 +291,8 @@ class SlamSystem:
 
     def _track(self, frame: Frame, prediction) -> None:
         rgb = self._working_image(frame)
+        if isinstance(prediction, DepthPrediction):  # one made on demand is checked when it is made
+            self._check_size(prediction)
         features = self.source.features(rgb)
         self.stats["frames"] += 1
         if self.buffer.count == 0:
