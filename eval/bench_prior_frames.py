@@ -1,9 +1,10 @@
 """The depth prior on every frame against only on the keyframes (`--prior-frames all | keyframes`): the
 frames it runs on, the ATE and the overall rate, side by side in one process, on the real sequences of
 ../shared/data/real (KITTI 06 / 01 heads and the TUM fr1/rpy head with `tiny-synth`; TUM also with its
-sensor depth) and the demo drive (tiny-synth, noisy-gt).
+sensor depth) and the demo drive (tiny-synth, noisy-gt). `--vit-small` adds ViT-S (the official
+architecture, seeded random weights: its time, not its accuracy) on the KITTI 06 head, end to end.
 
-    .venv/bin/python eval/bench_prior_frames.py --results eval/results/prior_frames.md
+    .venv/bin/python eval/bench_prior_frames.py --results eval/results/prior_frames.md [--vit-small]
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from slam_prior.datasets import open_dataset
 from slam_prior.evaluation.report import markdown_header
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.shared_data import shared_dir
-from slam_prior.pipeline import PipelineOptions, run_pipeline
+from slam_prior.pipeline import PipelineOptions, run_pipeline, run_slam, speed_summary
 
 REAL = shared_dir() / "data" / "real"
 CASES = (  # name, folder, loader options, prior
@@ -29,10 +30,33 @@ CASES = (  # name, folder, loader options, prior
 )
 
 
+def vit_small_rows(out: Path) -> str:
+    """ViT-S end to end on the KITTI 06 head, the prior on every frame and on the keyframes only."""
+    import torch
+
+    from slam_prior.prior import DepthPrior, build_model
+    from slam_prior.prior.checkpoint import OFFICIAL_METADATA
+    from slam_prior.priors import NetworkPrior
+
+    torch.manual_seed(0)
+    prior = NetworkPrior(DepthPrior(build_model("vit_small"), OFFICIAL_METADATA))
+    frames = open_dataset(CASES[0][1], **CASES[0][2])
+    lines = ["| ViT-S (random weights), KITTI 06 head | prior frames | seconds in the prior | tracking frames/s | "
+             "overall frames/s |", "| --- | ---: | ---: | ---: | ---: |"]
+    for which in ("all", "keyframes"):
+        summary = run_slam(frames, prior, out_dir=out / f"vit_small_{which}", progress=False, prior_frames=which)
+        speed = speed_summary(summary)
+        lines.append(f"| --prior-frames {which} | {speed['prior_frames']} | {speed['prior_seconds']:.1f} | "
+                     f"{speed['tracking_fps']:.1f} | {speed['overall_fps']:.2f} |")
+        print(lines[-1], flush=True)
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("runs/bench_prior_frames"))
     parser.add_argument("--results", type=Path, default=Path("eval/results/prior_frames.md"))
+    parser.add_argument("--vit-small", action="store_true", help="also time ViT-S end to end on KITTI 06")
     args = parser.parse_args(argv)
     text = markdown_header("The depth prior on every frame or only on the keyframes",
                            "python eval/bench_prior_frames.py " + " ".join(sys.argv[1:] if argv is None else argv))
@@ -57,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"{k['speed']['overall_fps']:.1f} |")
         text += line + "\n"
         print(line, flush=True)
+    if args.vit_small:
+        text += "\n" + vit_small_rows(args.out) + "\n"
     atomic_write_text(args.results, text)
     print(f"wrote {args.results}")
     return 0
