@@ -322,7 +322,7 @@ class PipelineOptions:
     precision: str = "auto"  # of the depth network: auto (bf16 where the device computes it natively), bf16, fp32
     prior_frames: str = "keyframes"  # the frames the depth prior runs on: keyframes (those that use it) or all
     progress: bool = True
-    prefetch: bool = True  # predict the next frame's depth in a background thread while tracking
+    prefetch: bool = True  # load the next frames (with prior_frames "all": predict them) in a background thread
     rolling_shutter: float = 0.0  # s, row readout (first to last) of a rolling-shutter camera; > 0: track twice,
     # the second time on frames corrected for the first pass's rotation rates (geometry/rolling_shutter.py)
 
