@@ -153,3 +153,28 @@ def test_structure_probe_scores_the_truth_based_references_as_their_definitions_
     assert rows["truth × 2"][0] == pytest.approx(np.log(2) * np.sqrt(0.85), abs=2e-3)
     assert rows["truth × 2"][1] < 1e-3 and rows["truth × 2"][2] < 1e-3
     assert rows["constant (median)"][1] == pytest.approx(1.0, abs=1e-3)  # no structure in any box
+
+
+class _Frames(list):
+    rolling_shutter_readout = 0.025  # a loader attribute the wrapper must pass through
+
+
+def test_robustness_perturbations_are_small_deterministic_and_keep_the_sequence():
+    robustness = load_script("bench_robustness")
+    import cv2
+
+    rng = np.random.default_rng(0)
+    camera = Pinhole(100.0, 100.0, 31.5, 23.5, 64, 48)
+    smooth = [cv2.resize(rng.uniform(20, 235, (6, 8, 3)).astype(np.float32), (64, 48), interpolation=cv2.INTER_CUBIC)
+              for _ in range(2)]  # a texture like a photograph's, not per-pixel noise (which JPEG cannot keep)
+    base = _Frames(Frame(index=i, timestamp=0.1 * i, rgb=np.clip(smooth[i], 0, 255).astype(np.uint8),
+                         intrinsics=camera) for i in range(2))
+    noisy = robustness.PerturbedFrames(base, "noise", seed=3)
+    jpeg = robustness.PerturbedFrames(base, "jpeg")
+    assert len(noisy) == 2 and noisy.rolling_shutter_readout == 0.025
+    change = noisy[1].rgb.astype(int) - base[1].rgb
+    assert np.abs(change).max() <= 6 and 0.8 < change.std() < 1.2  # σ = 1 grey level, rounded and clipped
+    np.testing.assert_array_equal(noisy[1].rgb, robustness.PerturbedFrames(base, "noise", seed=3)[1].rgb)
+    assert not np.array_equal(noisy[1].rgb, robustness.PerturbedFrames(base, "noise", seed=4)[1].rgb)
+    assert jpeg[0].rgb.shape == base[0].rgb.shape and jpeg[0].index == 0 and jpeg[0].intrinsics == camera
+    assert 0 < np.abs(jpeg[0].rgb.astype(int) - base[0].rgb).mean() < 3  # quality 95: a grey level or so
