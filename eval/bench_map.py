@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from slam_prior.datasets import open_dataset
-from slam_prior.evaluation.report import markdown_header
+from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.evaluation.trajectory import alignment_for_prior
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.pipeline import evaluate_run, run_slam, write_map
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, default=Path("eval/results/map_quality.md"))
     args = parser.parse_args(argv)
     text = markdown_header("Map quality: BA depth, the corrected depth prior and its multi-view refinement",
-                           "python eval/bench_map.py " + " ".join(sys.argv[1:] if argv is None else argv))
+                           script_command("eval/bench_map.py", argv))
     text += ("| scene | prior | map from | keyframes | ATE m | accuracy m | completeness m | precision | recall | "
              "F-score | threshold m | mesh MiB |\n| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: "
              "| ---: | ---: |\n")

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from slam_prior.datasets import open_dataset
-from slam_prior.evaluation.report import markdown_header
+from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.shared_data import shared_dir
 from slam_prior.pipeline import PipelineOptions, run_pipeline, run_slam, speed_summary
@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--vit-small", action="store_true", help="also time ViT-S end to end on KITTI 06")
     args = parser.parse_args(argv)
     text = markdown_header("The depth prior on every frame or only on the keyframes",
-                           "python eval/bench_prior_frames.py " + " ".join(sys.argv[1:] if argv is None else argv))
+                           script_command("eval/bench_prior_frames.py", argv))
     text += ("| sequence | prior | prior frames | frames | share | ATE m (all) | ATE m (keyframes) | ATE change | "
              "overall frames/s (all) | overall frames/s (keyframes) |\n"
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")

@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from slam_prior.datasets import open_dataset
-from slam_prior.evaluation.report import markdown_header
+from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.shared_data import shared_dir
 from slam_prior.pipeline import PipelineOptions, run_pipeline
@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no real data at {REAL}; set SLAM_PRIOR_SHARED", file=sys.stderr)
         return 2
     text = markdown_header("SLAM on real KITTI and TUM RGB-D sequences",
-                           "python eval/bench_real.py " + " ".join(sys.argv[1:] if argv is None else argv))
+                           script_command("eval/bench_real.py", argv))
     text += ("| sequence | prior | rolling-shutter readout s | frames | path m | alignment | ATE m | ATE / path | "
              "t_rel % | lost | keyframes | track frames/s | overall frames/s |\n| --- | --- | ---: | ---: | ---: | --- "
              "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")

@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 
 from slam_prior.cpu import cpu_isa
-from slam_prior.evaluation.report import markdown_header
+from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.shared_data import shared_dir
 
@@ -169,8 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     if any(c.startswith("demo") for c in args.cases):
         ensure_demo_drive()
     text = markdown_header("Robustness of the tracking result to perturbations that change nothing a user would "
-                           "call different", "python eval/bench_robustness.py " +
-                           " ".join(sys.argv[1:] if argv is None else argv))
+                           "call different", script_command("eval/bench_robustness.py", argv))
     runs = "| case | perturbation | ATE m | t_rel % | keyframes | lost |\n| --- | --- | ---: | ---: | ---: | ---: |\n"
     summary = ("| case | ATE median m | ATE spread m | spread / median | t_rel median % | t_rel spread pp | "
                "within target |\n| --- | ---: | ---: | ---: | ---: | ---: | --- |\n")

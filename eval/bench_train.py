@@ -20,7 +20,6 @@ import argparse
 import dataclasses
 import json
 import os
-import shlex
 import statistics
 import subprocess
 import sys
@@ -101,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         worker(args)
         return 0
 
-    from slam_prior.evaluation.report import markdown_header
+    from slam_prior.evaluation.report import markdown_header, script_command
     from slam_prior.io.atomic import atomic_write_text
 
     # (name, tree, precision, loader worker processes, compiled losses); the training script runs one loader
@@ -122,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
                 profiles[name] = result
             load.append(os.getloadavg()[0])
     base = statistics.median(samples[variants[0][0]])
-    command = shlex.join(["python", "eval/bench_train.py", *(sys.argv[1:] if argv is None else argv)])
+    command = script_command("eval/bench_train.py", argv)
     text = markdown_header("Training throughput of the depth-normal trainer", command)
     text += (f"tiny, crop 168×280, batch 4, CSTM_label, default losses, {args.threads} threads; median over "
              f"{args.runs} runs of the mean of {args.steps} steps (data + step); 1-minute load average during "

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -87,11 +86,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="start all three runs from this checkpoint's encoder under the same fresh decoder")
     parser.add_argument("--out", type=Path, default=Path("eval/results/cstm_ablation.md"))
     args = parser.parse_args(argv)
-    command = shlex.join(["python", "eval/cstm_ablation.py", *(sys.argv[1:] if argv is None else argv)])
 
-    from slam_prior.evaluation.report import markdown_header
+    from slam_prior.evaluation.report import markdown_header, script_command
     from slam_prior.io.atomic import atomic_write_text
     from slam_prior.train.data import read_index
+
+    command = script_command("eval/cstm_ablation.py", argv)
 
     index = json.loads((args.shards / "index.json").read_text())
     test_shards = args.test_shards or args.shards

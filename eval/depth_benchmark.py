@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 from collections.abc import Iterable
 from pathlib import Path
@@ -27,7 +26,7 @@ from slam_prior.errors import SlamPriorError
 from slam_prior.evaluation.averaging import average_metrics
 from slam_prior.evaluation.depth import CROPS, DEFAULT_CAPS, depth_metrics
 from slam_prior.evaluation.normal import normal_metrics
-from slam_prior.evaluation.report import markdown_header, write_json
+from slam_prior.evaluation.report import markdown_header, script_command, write_json
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.images import read_depth_png, read_rgb
 from slam_prior.io.shared_data import shared_dir
@@ -134,7 +133,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    command = shlex.join(["python", "eval/depth_benchmark.py", *(sys.argv[1:] if argv is None else argv)])
+    command = script_command("eval/depth_benchmark.py", argv)
     set_name = args.real or args.dataset.name
     crop = args.crop if args.crop else (REAL_SETS[args.real][1] if args.real else None)
     crop = None if crop == "none" else crop

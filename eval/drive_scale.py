@@ -12,7 +12,6 @@ Seed 0 is the demo drive (scripts/demo.sh), seed 5 the held-out drive of eval/re
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 from pathlib import Path
 
@@ -22,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from heldout_depth import labelled  # noqa: E402
 
-from slam_prior.evaluation.report import markdown_header  # noqa: E402
+from slam_prior.evaluation.report import markdown_header, script_command  # noqa: E402
 from slam_prior.io.atomic import atomic_write_text  # noqa: E402
 from slam_prior.prior import DepthPrior  # noqa: E402
 from slam_prior.synthetic import make_sequence  # noqa: E402
@@ -49,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--every", type=int, default=20, help="sample every N-th frame")
     parser.add_argument("--out", type=Path, default=Path("eval/results/drive_scale.md"))
     args = parser.parse_args(argv)
-    command = shlex.join(["python", "eval/drive_scale.py", *(sys.argv[1:] if argv is None else argv)])
+    command = script_command("eval/drive_scale.py", argv)
     sequences = {seed: make_sequence("driving", frames=args.frames, seed=seed, width=640, height=192)
                  for seed in args.seeds}
     drives = {seed: [sequence[i] for i in range(0, args.frames, args.every)] for seed, sequence in sequences.items()}

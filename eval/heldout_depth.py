@@ -13,7 +13,6 @@ prior and test set.
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 from pathlib import Path
 
@@ -22,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from depth_benchmark import REAL_ROOT, REAL_SETS, benchmark, real_frames  # noqa: E402
 
 from slam_prior.evaluation.depth import DEFAULT_CAPS  # noqa: E402
-from slam_prior.evaluation.report import markdown_header, write_json  # noqa: E402
+from slam_prior.evaluation.report import markdown_header, script_command, write_json  # noqa: E402
 from slam_prior.io.atomic import atomic_write_text  # noqa: E402
 from slam_prior.prior import DepthPrior  # noqa: E402
 
@@ -102,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("eval/results/tiny_synth_heldout.md"))
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
-    command = shlex.join(["python", "eval/heldout_depth.py", *(sys.argv[1:] if argv is None else argv)])
+    command = script_command("eval/heldout_depth.py", argv)
     rows = evaluate(args.prior, args.frames, args.real_root)
     text = markdown_header("Held-out depth and normal accuracy", command)
     text += ("Synthetic: seeds, scenes and focal lengths not in the training shards; metric depth as predicted "

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.evaluation.kitti import kitti_metric, kitti_metric_pooled
-from slam_prior.evaluation.report import kitti_markdown_table, markdown_header
+from slam_prior.evaluation.report import kitti_markdown_table, markdown_header, script_command
 from slam_prior.evaluation.trajectory import ALIGN_MODES, align
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import read_kitti
@@ -90,7 +90,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    command = shlex.join(["python", "eval/kitti_odometry.py", *(sys.argv[1:] if argv is None else argv)])
+    command = script_command("eval/kitti_odometry.py", argv)
     try:
         per_sequence, pooled = benchmark(args.root, args.sequences, args.prior, args.out, args.align, args.reuse)
     except SlamPriorError as exc:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import shlex
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, default_collate
 
-from slam_prior.evaluation.report import markdown_header
+from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.prior import DepthPrior
 from slam_prior.prior.device import autocast
@@ -146,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--precision", default="bf16", choices=["bf16", "fp32"])
     parser.add_argument("--out", type=Path, default=Path("eval/results/tiny_synth_structure.md"))
     args = parser.parse_args(argv)
-    command = shlex.join(["python", "eval/structure_probe.py", *(sys.argv[1:] if argv is None else argv)])
+    command = script_command("eval/structure_probe.py", argv)
     torch.manual_seed(0)
     prior = DepthPrior.load(args.prior, precision=args.precision)
     model = prior.model

@@ -27,7 +27,7 @@ class Progress:
                  unit: str = "it", enabled: bool = True, stream=None, initial: int = 0):
         self.iterable, self.desc, self.unit, self.enabled = iterable, desc, unit, enabled
         self.total = total if total is not None or iterable is None else _length(iterable)
-        self.initial, self.count, self._closed = initial, 0, False  # count: done since the start
+        self.count, self._closed = 0, False  # count: done since the start
         self._bar = None
         if enabled and on_terminal(stream):
             self._bar = tqdm(total=self.total, initial=initial, desc=desc, unit=unit, file=stream)

@@ -79,3 +79,10 @@ def test_result_files_name_the_widest_vector_isa(flags, isa):
 
 def test_machine_description_names_the_isa_of_this_cpu():
     assert f"({cpu_isa()})" in machine_description()
+
+
+def test_the_recorded_command_is_shell_quoted():
+    from slam_prior.evaluation.report import script_command
+
+    assert script_command("eval/bench_prior.py", ["--tiny", "stage 2=runs/a.pth", "--runs", "5"]) == \
+        "python eval/bench_prior.py --tiny 'stage 2=runs/a.pth' --runs 5"

@@ -6,7 +6,9 @@ import json
 import math
 import os
 import platform
+import shlex
 import subprocess
+import sys
 from pathlib import Path
 
 from slam_prior.cpu import cpu_isa
@@ -94,6 +96,12 @@ def machine_description() -> str:
     except (OSError, subprocess.SubprocessError, StopIteration):
         pass
     return f"{model} ({cpu_isa()}), {os.cpu_count()} logical CPUs"
+
+
+def script_command(script: str, argv: list[str] | None = None) -> str:
+    """The command line a result file records, shell-quoted: `python SCRIPT ARGS`, with this process's own
+    arguments when `argv` is None (a script's main called without them)."""
+    return shlex.join(["python", script, *(sys.argv[1:] if argv is None else argv)])
 
 
 def markdown_header(title: str, command: str) -> str:
