@@ -18,7 +18,10 @@ import numpy as np
 
 from slam_prior.errors import SlamPriorError
 
-DISTORTION_LENGTHS = (0, 4, 5)  # none, (k1, k2, p1, p2) or (k1, k2, p1, p2, k3): OpenCV's model
+# OpenCV's lens models: the standard (radial-tangential) one with k1 k2 p1 p2 [k3 [k4 k5 k6]] (ROS plumb_bob: 5,
+# rational_polynomial: 8), and the fisheye (equidistant) one with k1 k2 k3 k4 (ROS and EuRoC "equidistant").
+DISTORTION_LENGTHS = (0, 4, 5, 8)
+FISHEYE_LENGTH = 4
 
 
 def pixel_coordinates(height: int, width: int, dtype=np.float64) -> np.ndarray:
@@ -32,8 +35,9 @@ def pixel_coordinates(height: int, width: int, dtype=np.float64) -> np.ndarray:
 class Pinhole:
     """Pinhole intrinsics in pixels of an image of `width` × `height` pixels, optionally with the lens
     distortion of the raw images (OpenCV coefficients k1 k2 p1 p2 [k3], in normalised coordinates, so they
-    do not change under resize or crop). Loaders undistort frames on load (`undistorted()` is the camera
-    the frames then have); everything downstream sees a distortion-free pinhole."""
+    do not change under resize or crop); with `fisheye` they are the four of OpenCV's fisheye model. Loaders
+    undistort frames on load (`undistorted()` is the camera the frames then have); everything downstream sees
+    a distortion-free pinhole."""
 
     fx: float
     fy: float
@@ -42,6 +46,7 @@ class Pinhole:
     width: int
     height: int
     dist: tuple[float, ...] = ()
+    fisheye: bool = False
 
     def __post_init__(self) -> None:
         self._check_distortion()
@@ -69,11 +74,17 @@ class Pinhole:
             dist = tuple(float(d) for d in self.dist)
         except (TypeError, ValueError):
             raise SlamPriorError(f"intrinsics: distortion {self.dist!r} must be numbers k1 k2 p1 p2 [k3]") from None
-        if len(dist) not in DISTORTION_LENGTHS or not all(math.isfinite(d) for d in dist):
+        if not all(math.isfinite(d) for d in dist):
+            raise SlamPriorError(f"intrinsics: distortion {self.dist!r} must be finite numbers")
+        if self.fisheye and len(dist) not in (0, FISHEYE_LENGTH):
+            raise SlamPriorError(f"intrinsics: fisheye distortion is 4 numbers k1 k2 k3 k4 (OpenCV), got {self.dist!r}")
+        if len(dist) not in DISTORTION_LENGTHS:
             raise SlamPriorError(
-                f"intrinsics: distortion must be 4 or 5 finite numbers k1 k2 p1 p2 [k3] (OpenCV), got {self.dist!r}"
+                f"intrinsics: distortion must be 4, 5 or 8 finite numbers k1 k2 p1 p2 [k3 [k4 k5 k6]] (OpenCV), "
+                f"got {self.dist!r}"
             )
         object.__setattr__(self, "dist", dist if any(dist) else ())
+        object.__setattr__(self, "fisheye", bool(self.fisheye) and bool(self.dist))
 
     @property
     def distorted(self) -> bool:
@@ -81,7 +92,7 @@ class Pinhole:
 
     def undistorted(self) -> Pinhole:
         """The same intrinsics without lens distortion: the camera of the undistorted images."""
-        return replace(self, dist=())
+        return replace(self, dist=(), fisheye=False)
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -132,10 +143,8 @@ class Pinhole:
     def resize(self, width: int, height: int) -> Pinhole:
         """Intrinsics of the image resized to `width` × `height` (half-pixel-centre convention)."""
         sx, sy = width / self.width, height / self.height
-        return Pinhole(
-            self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5, width, height,
-            self.dist,
-        )
+        return replace(self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5,
+                       cy=(self.cy + 0.5) * sy - 0.5, width=width, height=height)
 
     def scale(self, factor: float) -> Pinhole:
         """Resize by `factor`; the new size is rounded to whole pixels and the intrinsics follow exactly."""
@@ -144,19 +153,17 @@ class Pinhole:
     def subsample(self, step: int) -> Pinhole:
         """Intrinsics of `image[::step, ::step]`: it keeps the pixels u = 0, step, 2·step…, so u' = u / step
         (unlike an area resize, whose pixels are block centres)."""
-        return Pinhole(self.fx / step, self.fy / step, self.cx / step, self.cy / step,
-                       -(-self.width // step), -(-self.height // step), self.dist)
+        return replace(self, fx=self.fx / step, fy=self.fy / step, cx=self.cx / step, cy=self.cy / step,
+                       width=-(-self.width // step), height=-(-self.height // step))
 
     def crop(self, left: int, top: int, width: int, height: int) -> Pinhole:
         """Intrinsics of the window [left, left+width) × [top, top+height). Inverse: `pad`."""
-        return Pinhole(self.fx, self.fy, self.cx - left, self.cy - top, width, height, self.dist)
+        return replace(self, cx=self.cx - left, cy=self.cy - top, width=width, height=height)
 
     def pad(self, left: int, top: int, right: int, bottom: int) -> Pinhole:
         """Intrinsics after adding borders. Inverse: `crop(left, top, width, height)`."""
-        return Pinhole(
-            self.fx, self.fy, self.cx + left, self.cy + top, self.width + left + right, self.height + top + bottom,
-            self.dist,
-        )
+        return replace(self, cx=self.cx + left, cy=self.cy + top, width=self.width + left + right,
+                       height=self.height + top + bottom)
 
     # ----------------------------------------------------------------- geometry
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

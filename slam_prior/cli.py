@@ -15,7 +15,7 @@ from slam_prior import __version__
 from slam_prior.errors import SlamPriorError
 
 # module names under slam_prior.commands, in --help order; the command is the name with '-' for '_'
-COMMANDS = ["run", "depth", "eval", "synth", "train", "export_onnx", "droid"]
+COMMANDS = ["run", "info", "depth", "eval", "synth", "train", "export_onnx", "droid"]
 
 EXIT_BAD_INPUT = 2
 

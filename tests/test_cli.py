@@ -13,7 +13,7 @@ def test_help_lists_the_commands(capsys):
         main(["--help"])
     assert exit_.value.code == 0
     out = capsys.readouterr().out
-    assert set(COMMANDS) == {"run", "depth", "eval", "synth", "train", "export_onnx", "droid"}
+    assert set(COMMANDS) == {"run", "info", "depth", "eval", "synth", "train", "export_onnx", "droid"}
     for name in COMMANDS:
         assert f"    {name.replace('_', '-')} " in out
 
@@ -59,4 +59,4 @@ def test_run_takes_ground_truth_poses_for_a_folder(tmp_path, capsys):
 def test_gt_is_refused_for_sequences_with_their_own_ground_truth(tmp_path, capsys):
     (tmp_path / "rgb.txt").write_text("0.0 rgb/0.png\n")
     assert main(["run", str(tmp_path), "--gt", str(tmp_path / "poses.txt")]) == 2
-    assert "--gt is for image folders and videos" in capsys.readouterr().err
+    assert "--gt is for image folders, videos and ROS recordings" in capsys.readouterr().err

@@ -16,6 +16,8 @@ from slam_prior.datasets.undistort import Undistortion
 from slam_prior.errors import SlamPriorError
 
 CAMERA = Pinhole(500.0, 500.0, 319.5, 239.5, 640, 480, dist=TUM_DISTORTION["fr1"])
+RATIONAL = Pinhole(500.0, 500.0, 319.5, 239.5, 640, 480, dist=(0.5, -0.2, 0.001, -0.002, 0.05, 0.3, -0.1, 0.02))
+FISHEYE = Pinhole(400.0, 400.0, 319.5, 239.5, 640, 480, dist=(-0.01, 0.02, -0.01, 0.002), fisheye=True)
 LINES = (120, 220, 320, 420, 520)  # columns of the vertical lines of the ideal grid
 ROWS = (80, 240, 400)  # rows of its horizontal lines
 
@@ -29,12 +31,13 @@ def _ideal_grid() -> np.ndarray:
     return img
 
 
-def _distorted(ideal: np.ndarray) -> np.ndarray:
+def _distorted(ideal: np.ndarray, camera: Pinhole = CAMERA) -> np.ndarray:
     """What the lens shows: each raw pixel samples the ideal image where cv2.undistortPoints (the iterative
     inverse, another path than the remap tables) puts it."""
     u, v = np.meshgrid(np.arange(640, dtype=np.float32), np.arange(480, dtype=np.float32))
     raw = np.stack([u, v], -1).reshape(-1, 1, 2)
-    ideal_xy = cv2.undistortPoints(raw, CAMERA.K, np.array(CAMERA.dist), P=CAMERA.K).reshape(480, 640, 2)
+    undistort_points = cv2.fisheye.undistortPoints if camera.fisheye else cv2.undistortPoints
+    ideal_xy = undistort_points(raw, camera.K, np.array(camera.dist), P=camera.K).reshape(480, 640, 2)
     return cv2.remap(ideal, ideal_xy[..., 0], ideal_xy[..., 1], cv2.INTER_LINEAR, borderValue=(255, 255, 255))
 
 
@@ -44,11 +47,12 @@ def _line_columns(img: np.ndarray, near: int, rows: range) -> np.ndarray:
     return near - 25 + np.argmin(window, axis=1)
 
 
-def test_a_distorted_grid_comes_back_straight():
-    raw = _distorted(_ideal_grid())
+@pytest.mark.parametrize("camera", [CAMERA, RATIONAL, FISHEYE], ids=["plumb-bob", "rational-polynomial", "fisheye"])
+def test_a_distorted_grid_comes_back_straight(camera):
+    raw = _distorted(_ideal_grid(), camera)
     rows = [r for r in range(40, 440, 10) if min(abs(r - v) for v in ROWS) > 8]  # away from horizontal lines
     assert np.abs(_line_columns(raw, 520, rows) - 520).max() > 3  # the lens moves the outer line
-    straight = Undistortion(CAMERA).image(raw)
+    straight = Undistortion(camera).image(raw)
     for u in LINES:
         assert np.abs(_line_columns(straight, u, rows) - u).max() <= 1
 
@@ -85,7 +89,10 @@ def test_distortion_values_are_checked():
     for bad in ("0.1,0.2", "a,b,c,d"):
         with pytest.raises(argparse.ArgumentTypeError):
             distortion(bad)
-    with pytest.raises(SlamPriorError, match="4 or 5"):
+    with pytest.raises(SlamPriorError, match="4, 5 or 8"):
         Pinhole(1, 1, 0, 0, 4, 4, dist=(0.1, 0.2, 0.3))
     assert Pinhole(1, 1, 0, 0, 4, 4, dist=(0, 0, 0, 0)).dist == ()  # all zero: no distortion
     assert CAMERA.resize(320, 240).dist == CAMERA.dist  # normalised coefficients survive a resize
+    assert FISHEYE.crop(10, 10, 100, 100).fisheye and not FISHEYE.undistorted().fisheye
+    with pytest.raises(SlamPriorError, match="fisheye distortion is 4 numbers"):
+        Pinhole(1, 1, 0, 0, 4, 4, dist=(0.1, 0.2, 0.3, 0.0, 0.1), fisheye=True)

@@ -9,6 +9,7 @@ from slam_prior.commands.dataset_args import (
     DATASET_SETTINGS,
     add_dataset_arguments,
     dataset_settings,
+    ground_truth_line,
     open_dataset_from_args,
 )
 from slam_prior.errors import SlamPriorError
@@ -127,9 +128,7 @@ def run(args: argparse.Namespace) -> int:
     dataset = open_dataset_from_args(args)
     print(dataset.describe())
     if args.out is None:
-        first = dataset[0]
-        has = [name for name in ("gt_depth", "gt_normal", "gt_pose") if getattr(first, name) is not None]
-        print(f"ground truth: {', '.join(has) if has else 'none'}")
+        print(ground_truth_line(dataset))
         return 0
     from slam_prior.pipeline import PipelineOptions, run_pipeline
 

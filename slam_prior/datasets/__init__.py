@@ -10,8 +10,10 @@ import inspect
 from pathlib import Path
 
 from slam_prior.datasets.base import IMAGE_SUFFIXES, FrameSequence, SequenceView
+from slam_prior.datasets.euroc import Euroc, mav_folder
 from slam_prior.datasets.image_folder import ImageFolder
 from slam_prior.datasets.kitti_odometry import KittiOdometry
+from slam_prior.datasets.rosbag import BAG_SUFFIXES, RosBag, is_recording
 from slam_prior.datasets.tum_rgbd import TumRgbd
 from slam_prior.datasets.video import VIDEO_SUFFIXES, Video
 from slam_prior.errors import SlamPriorError
@@ -21,8 +23,10 @@ LOADERS: dict[str, type[FrameSequence]] = {
     "tum_rgbd": TumRgbd,
     "image_folder": ImageFolder,
     "video": Video,
+    "rosbag": RosBag,
+    "euroc": Euroc,
 }
-ALIASES = {"kitti": "kitti_odometry", "tum": "tum_rgbd", "folder": "image_folder"}
+ALIASES = {"kitti": "kitti_odometry", "tum": "tum_rgbd", "folder": "image_folder", "bag": "rosbag", "asl": "euroc"}
 KINDS = sorted(LOADERS) + sorted(ALIASES)
 
 
@@ -31,9 +35,16 @@ def detect_kind(path: Path) -> str:
     if path.is_file():
         if path.suffix.lower() in VIDEO_SUFFIXES:
             return "video"
-        raise SlamPriorError(f"{path}: not a folder and not a video ({', '.join(VIDEO_SUFFIXES)}); pass --dataset")
+        if is_recording(path):
+            return "rosbag"
+        raise SlamPriorError(f"{path}: not a folder, a video ({', '.join(VIDEO_SUFFIXES)}) or a ROS recording "
+                             f"({', '.join(BAG_SUFFIXES)}); pass --dataset")
     if not path.is_dir():
         raise SlamPriorError(f"{path}: no such file or folder")
+    if is_recording(path):
+        return "rosbag"
+    if mav_folder(path) is not None:
+        return "euroc"
     if (path / "calib.txt").is_file() or any(path.glob("image_[0-3]")) or (path / "sequences").is_dir():
         return "kitti_odometry"
     if (path / "rgb.txt").is_file():
@@ -41,7 +52,8 @@ def detect_kind(path: Path) -> str:
     if any(p.suffix.lower() in IMAGE_SUFFIXES for p in path.iterdir()):
         return "image_folder"
     raise SlamPriorError(
-        f"{path}: cannot tell the dataset kind (no calib.txt, rgb.txt or images); pass --dataset {'|'.join(KINDS)}"
+        f"{path}: cannot tell the dataset kind (no calib.txt, rgb.txt, metadata.yaml, mav0/ or images); pass "
+        f"--dataset {'|'.join(KINDS)}"
     )
 
 
@@ -60,7 +72,7 @@ def open_dataset(path: str | Path, kind: str = "auto", stride: int = 1, start: i
     """Open the sequence at `path` with loader `kind` (or auto-detect) and keep frames start:end:stride.
 
     `opts` go to the loader (e.g. sequence="00" for a KITTI root, fx/fy/cx/cy for image folders and
-    videos, camera="fr1" for TUM); options given as None are dropped.
+    videos, camera="fr1" for TUM, topic= for a ROS recording); options given as None are dropped.
     """
     path = Path(path)
     name = resolve_kind(path, kind)

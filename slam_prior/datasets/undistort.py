@@ -1,6 +1,6 @@
 """Lens undistortion of frames on load: every frame of a distorted camera is remapped once onto the
-pinhole camera with the same K (OpenCV's model and remap tables), so that SLAM, the prior and the map see
-only pinhole images. Pixels that fall outside the raw image become black (RGB) or invalid (labels)."""
+pinhole camera with the same K (OpenCV's standard or fisheye model and remap tables), so that SLAM, the prior
+and the map see only pinhole images. Pixels that fall outside the raw image become black (RGB) or invalid (labels)."""
 
 from __future__ import annotations
 
@@ -19,9 +19,12 @@ class Undistortion:
     def __init__(self, camera: Pinhole):
         self.raw = camera
         self.camera = camera.undistorted()
-        K = camera.K
-        self.map_x, self.map_y = cv2.initUndistortRectifyMap(K, np.array(camera.dist), None, K, camera.size,
-                                                             cv2.CV_32FC1)
+        K, dist = camera.K, np.array(camera.dist)
+        if camera.fisheye:
+            self.map_x, self.map_y = cv2.fisheye.initUndistortRectifyMap(K, dist, np.eye(3), K, camera.size,
+                                                                         cv2.CV_32FC1)
+        else:
+            self.map_x, self.map_y = cv2.initUndistortRectifyMap(K, dist, None, K, camera.size, cv2.CV_32FC1)
 
     def image(self, rgb: np.ndarray) -> np.ndarray:
         """Bilinear remap of a raw image (H×W×C uint8) onto the pinhole camera."""
