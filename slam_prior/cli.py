@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import sys
 
 from slam_prior import __version__
 from slam_prior.errors import SlamPriorError
+from slam_prior.logs import configure_logging, log_repeated_warnings
 
 # module names under slam_prior.commands, in --help order; the command is the name with '-' for '_'
 COMMANDS = ["run", "info", "depth", "eval", "synth", "train", "export_onnx", "droid"]
@@ -30,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Metric depth prior (Metric3D v2) for monocular dense SLAM.",
     )
     parser.add_argument("--version", action="version", version=f"slam-prior {__version__}")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output: -v this program's debug lines, -vv the libraries' too")
     parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module in _load_commands().items():
@@ -44,8 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    level = logging.WARNING if args.quiet else (logging.DEBUG if args.verbose > 1 else logging.INFO)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    configure_logging(args.quiet, args.verbose)
     if not getattr(args, "_run", None):
         parser.print_help()
         return EXIT_BAD_INPUT
@@ -60,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into e.g. `head`, which closed early
         sys.stdout = None
         return 0
+    finally:
+        log_repeated_warnings()
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from collections.abc import Callable, Sequence
 from contextlib import closing
 from dataclasses import dataclass
@@ -172,8 +173,9 @@ def run_slam(
     trajectory = result.trajectory.relative_to_first()
     ground_truth, gt_frames = ground_truth_at(trajectory, gt_poses)
     fps = len(positions) / max(result.stats["track_seconds"], 1e-9)
-    logger.info("%d frames, %d keyframes, tracking %.1f frames/s (depth prior excluded), final BA %.1f s",
-                len(positions), len(result.keyframe_indices), fps, result.stats["terminate_seconds"])
+    prior_note = f", depth prior on {predicted} frames in {prior_seconds:.1f} s" if predicted else ""
+    logger.info("%d frames, %d keyframes, tracking %.1f frames/s (depth prior excluded)%s, final BA %.1f s",
+                len(positions), len(result.keyframe_indices), fps, prior_note, result.stats["terminate_seconds"])
     out = None
     if out_dir is not None:
         settings = {"prior": prior_name, "seed": seed, "frames": len(positions), "interrupted": interrupted,
@@ -282,8 +284,12 @@ def evaluate_run(summary: RunSummary, alignment: str, written: WrittenMap | None
         truth = o3d.io.read_triangle_mesh(str(gt_mesh_path))
         threshold = RECONSTRUCTION_THRESHOLD_VOXELS * mesh_resolution(aligned)
         views = keyframe_views(summary, written.depth_max * a.scale)  # the range in the truth's units
+        logger.info("evaluation: the map against the true surface started")
+        started = time.perf_counter()
         metrics["reconstruction"] = reconstruction_metrics(aligned, truth, threshold=threshold,
                                                            max_distance=10 * threshold, views=views).as_dict()
+        logger.info("evaluation: the map against the true surface: %d vertices in %.1f s", len(aligned.vertices),
+                    time.perf_counter() - started)
     return metrics
 
 
@@ -341,11 +347,13 @@ def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | 
     if len(summary.result.keyframe_indices) == 0:
         logger.warning("map: the run kept no keyframe; no map written")
         return None
+    logger.info("map: fusing %d keyframes started", len(summary.result.keyframe_indices))
+    started = time.perf_counter()
     try:
         tsdf = keyframe_map(summary, frames, voxel_size, source)
         logger.info("map: mesh from %d blocks of %.3f m voxels in %d part(s) (%d keyframes fused, %d with "
-                    "nothing in range)", tsdf.total_blocks, tsdf.voxel_size, tsdf.parts, tsdf.n_integrated,
-                    tsdf.n_skipped)
+                    "nothing in range) in %.1f s", tsdf.total_blocks, tsdf.voxel_size, tsdf.parts, tsdf.n_integrated,
+                    tsdf.n_skipped, time.perf_counter() - started)
         tsdf.close_part()  # free the last TSDF part: from here on the map is its mesh
         mesh = tsdf.extract_mesh()
         if len(mesh.vertices) == 0:
@@ -410,6 +418,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
                 if first.keyframe_priors is not None:
                     first.keyframe_priors.close()
                 frames = UnrolledFrames(frames, angular_velocities(first.trajectory), options.rolling_shutter)
+                logger.info("rolling shutter: the second tracking pass, on frames corrected for those rates")
         if summary is None:
             summary = track(frames, options.rolling_shutter > 0, viz)
             if options.rolling_shutter > 0:

@@ -161,6 +161,8 @@ class TSDFMap:
         mesh = self.grid.extract_triangle_mesh(weight_threshold=self.weight_threshold).to_legacy()
         if len(mesh.vertices):
             mesh.compute_vertex_normals()
+        if mesh.has_vertex_colors():  # interpolation along the edges overshoots [0, 1] a little
+            mesh.vertex_colors = o3d.utility.Vector3dVector(np.clip(np.asarray(mesh.vertex_colors), 0.0, 1.0))
         return mesh
 
     def close_part(self) -> None:
