@@ -4,7 +4,8 @@
 # prior `tiny-synth`, mapped into a TSDF and scored against the ground truth; beside it the same drive
 # tracked monocular (`--prior none`, Sim3-aligned before scoring) and with the ground-truth depth as the
 # prior (what a perfect prior gives), all three printed side by side.
-# Extra arguments go to the `tiny-synth` run of `slam-prior run`.
+# Extra arguments go to the `tiny-synth` run of `slam-prior run`. The table comes from eval/demo_table.py
+# (`--results eval/results/demo.md` records it with the machine, as the README quotes it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -19,12 +20,6 @@ fi
 "$SP" run "$DATA/sequences/00" --prior none --no-map --out "$MONO"
 "$SP" run "$DATA/sequences/00" --prior gt --no-map --out "$GT"
 "$SP" run "$DATA/sequences/00" --prior tiny-synth --out "$OUT" --viewer "rerun:$OUT/view.rrd" "$@"
-.venv/bin/python -c "
-import json, sys
-from slam_prior.evaluation.report import run_comparison
-runs = {'monocular (Sim3-aligned)': '$MONO', 'tiny-synth prior (metric)': '$OUT',
-        'ground-truth depth (metric)': '$GT'}
-print(run_comparison({name: json.load(open(f'{path}/metrics.json')) for name, path in runs.items()}))
-"
+.venv/bin/python eval/demo_table.py runs/demo
 echo "outputs in $OUT: trajectory_kitti.txt, trajectory_tum.txt, map_mesh.ply, metrics.json, plots/;"
 echo "watch the run with: .venv/bin/rerun $OUT/view.rrd"
