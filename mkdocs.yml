@@ -24,6 +24,7 @@ plugins:
       default_handler: python
       handlers:
         python:
+          paths: [.]
           options:
             docstring_style: google
             show_source: false
