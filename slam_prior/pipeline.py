@@ -430,9 +430,12 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
         metrics = None
         if summary.ground_truth is not None:
             viz.log_trajectory("ground_truth", summary.ground_truth)
-            metrics = evaluate_run(summary, alignment_for_prior(options.prior), written=written,
+            metrics = evaluate_run(summary, alignment_for_prior(options.prior, options.slam.camera_height),
+                                   written=written,
                                    gt_mesh_path=getattr(frames, "gt_mesh_path", None), plot_dir=out / "plots")
             metrics["speed"] = speed_summary(summary)
+            if "ground" in summary.result.stats:
+                metrics["ground"] = summary.result.stats["ground"]
             write_json(out / "metrics.json", metrics)
     finally:
         viz.close()

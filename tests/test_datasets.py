@@ -247,7 +247,8 @@ def test_image_folder_pairs_a_tum_trajectory_by_timestamp(tmp_path):
         (lambda d: d / "missing", "auto", "no such file or folder"),
         (lambda d: d, "folder", "no images found"),
         (lambda d: d, "auto", "cannot tell the dataset kind"),
-        (lambda d: (d / "x.txt").write_text("hi") and d / "x.txt", "auto", "not a folder, a video .* or a ROS recording"),
+        (lambda d: (d / "x.txt").write_text("hi") and d / "x.txt", "auto",
+         "not a folder, a video .* or a ROS recording"),
         (lambda d: d, "colmap", "unknown dataset kind"),
     ],
 )

@@ -13,9 +13,10 @@ import pytest
 from slam_prior.camera import Pinhole
 from slam_prior.cli import main
 from slam_prior.datasets import detect_kind, open_dataset
-from slam_prior.datasets.ros_messages import camera_from_info, raw_pixels, sixteen_bit_shift, to_rgb
+from slam_prior.datasets.ros_messages import camera_from_info, pose_matrix, raw_pixels, sixteen_bit_shift, to_rgb
 from slam_prior.datasets.rosbag import RosBag
 from slam_prior.errors import SlamPriorError
+from slam_prior.geometry.rotation import matrix_to_quat_xyzw
 from slam_prior.io.rosbag_writer import RecordedFrame, write_recording
 
 CAMERA = Pinhole(300.0, 310.0, 80.5, 60.25, 160, 120, dist=(0.1, -0.05, 0.001, 0.002, 0.01))
@@ -221,3 +222,20 @@ def test_info_lists_topics_and_cameras(tmp_path, capsys):
     assert "sensor_msgs/msg/CompressedImage" in line and "6 msgs" in line
     assert "fx=300.00 fy=310.00 cx=80.50 cy=60.25, plumb_bob 0.1 -0.05 0.001 0.002 0.01" in line
     assert "16.67 Hz" in line  # 5 intervals over the recording's 0.3 s
+
+
+def test_pose_messages_of_each_type_give_the_same_pose():
+    pose = _poses()[3]
+    qx, qy, qz, qw = matrix_to_quat_xyzw(pose[:3, :3])
+    point = SimpleNamespace(x=pose[0, 3], y=pose[1, 3], z=pose[2, 3])
+    rotation = SimpleNamespace(x=-qx, y=-qy, z=-qz, w=-qw)  # q and -q: the same rotation
+    geometry = SimpleNamespace(position=point, orientation=rotation)
+    messages = {
+        "geometry_msgs/msg/PoseStamped": SimpleNamespace(pose=geometry),
+        "geometry_msgs/msg/PoseWithCovarianceStamped": SimpleNamespace(pose=SimpleNamespace(pose=geometry)),
+        "nav_msgs/msg/Odometry": SimpleNamespace(pose=SimpleNamespace(pose=geometry)),
+        "geometry_msgs/msg/TransformStamped": SimpleNamespace(
+            transform=SimpleNamespace(translation=point, rotation=rotation)),
+    }
+    for msgtype, msg in messages.items():
+        np.testing.assert_allclose(pose_matrix(msg, msgtype), pose, atol=1e-12, err_msg=msgtype)

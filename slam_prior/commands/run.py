@@ -25,7 +25,7 @@ RUN_OPTIONS = {"prior": ("prior", "none"), "seed": ("seed", 0), "map": ("map", T
                "rolling_shutter": ("rolling_shutter", None)}
 # option -> SlamConfig field (None: keep the replayed or default config's value)
 SLAM_OPTIONS = {"keyframe_flow": "keyframe_flow", "flow_preset": "flow_preset", "prior_alpha": "prior_alpha",
-                "global_ba": "run_global_ba", "prior_confidence": "prior_confidence"}
+                "global_ba": "run_global_ba", "prior_confidence": "prior_confidence", "camera_height": "camera_height"}
 ON_OFF = argparse.BooleanOptionalAction
 
 
@@ -45,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     slam.add_argument("--keyframe-flow", type=float, help="mean flow (px at 1/8 resolution) for a new keyframe")
     slam.add_argument("--flow-preset", choices=["ultrafast", "fast", "medium"], help="OpenCV DIS preset")
     slam.add_argument("--prior-alpha", type=float, help="weight of the depth-prior residual in the BA")
+    slam.add_argument("--camera-height", type=float, metavar="METRES",
+                      help="the camera's optical centre above the road it drives on (KITTI: 1.65): road planes "
+                           "hold the trajectory to metric scale, also with --prior none")
     slam.add_argument("--prior-confidence", action=ON_OFF,
                       help="weight the depth prior by the network's confidence (default) or alike everywhere")
     slam.add_argument("--global-ba", action=ON_OFF, help="run the final global bundle adjustment (default on)")

@@ -47,10 +47,10 @@ class PoseErrors:
     rpe_rot: float  # degrees per frame step
 
 
-def alignment_for_prior(prior: str | None) -> str:
-    """How a run is scored: a metric prior's trajectory as it is ('none'), monocular ('none' prior) after
-    a Sim3 fit, as monocular methods are reported."""
-    return "sim3" if prior in (None, "none") else "none"
+def alignment_for_prior(prior: str | None, camera_height: float | None = None) -> str:
+    """How a run is scored: a metric prior's trajectory (or one held metric by the camera's height above the
+    road) as it is ('none'), monocular ('none' prior) after a Sim3 fit, as monocular methods are reported."""
+    return "sim3" if prior in (None, "none") and camera_height is None else "none"
 
 
 def associate(gt: Trajectory, est: Trajectory, max_diff: float = MAX_TIME_DIFF) -> tuple[Trajectory, Trajectory]:

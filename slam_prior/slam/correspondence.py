@@ -140,6 +140,30 @@ class DisFlow(CorrespondenceSource):
         at = grid + residual
         return residual + cv2.remap(init, at[..., 0], at[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
+    def dense_flow(self, feat_i: DisFeatures, feat_j: DisFeatures, seed_ij: np.ndarray,
+                   seed_ji: np.ndarray | None = None, first_row: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Flow i -> j at the flow resolution (H, W, 2) of the rows from `first_row` down (NaN above), seeded by
+        BA-resolution coordinates `seed_ij` (and the flow back by `seed_ji`, else by the negated flow), and its
+        forward-backward error (H, W) in flow pixels (inf where unknown)."""
+        shape = feat_i.gray.shape
+        offset = np.array([0.0, first_row], np.float32)
+        init = self._seed(seed_ij, shape)[first_row:] + offset  # to absolute coordinates of image j
+
+        def below(feat):
+            return DisFeatures(np.ascontiguousarray(feat.gray[first_row:]), feat.gradient)
+
+        forward = self._flow(below(feat_i), feat_j, np.ascontiguousarray(init)) - offset
+        back_init = (-forward if seed_ji is None else self._seed(seed_ji, shape)[first_row:]) + offset
+        backward = self._flow(below(feat_j), feat_i, np.ascontiguousarray(back_init)) - offset
+        to = pixel_coordinates(*forward.shape[:2], np.float32) + forward  # rows relative to first_row
+        back = cv2.remap(backward, to[..., 0], to[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=(np.inf, np.inf))
+        flow = np.full(shape + (2,), np.nan, np.float32)
+        error = np.full(shape, np.inf, np.float32)
+        flow[first_row:] = forward
+        error[first_row:] = np.linalg.norm(forward + back, axis=-1)
+        return flow, error
+
     def match(self, feat_i: DisFeatures, feat_j: DisFeatures, seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         forward = self._flow(feat_i, feat_j, self._seed(seed, feat_i.gray.shape))
         backward = self._flow(feat_j, feat_i, np.ascontiguousarray(-forward))

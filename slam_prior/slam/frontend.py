@@ -55,7 +55,7 @@ class Frontend:
         g.add(pairs)
         lo = max(start + 1, k - o.window + 1)
         # a monocular segment's first pair starts from the two-view depth (or flat): give its BA time to converge
-        first = o.init_iterations if k == start + 1 and not bool((b.alpha[start:k + 1] > 0).any()) else 0
+        first = o.init_iterations if k == start + 1 and not b.constrains_scale(start, k) else 0
         run_window_ba(g, lo, k, self.ba, o.iterations[0] + first, o.temporal_radius)
         g.refresh((g.active.ii == k) | (g.active.jj == k), o.refresh_px)
         run_window_ba(g, lo, k, self.ba, o.iterations[1], o.temporal_radius)

@@ -11,7 +11,10 @@ class KeyframeBuffer:
     """Growing storage for keyframes at the BA resolution (h × w).
 
     poses: world-to-camera [tx, ty, tz, qx, qy, qz, qw] float64; disps: inverse depth (1/m with a
-    metric prior, scale-free without); prior: prior inverse depth, 0 where invalid; alpha: prior weight.
+    metric prior, scale-free without); prior: prior inverse depth, 0 where invalid; alpha: prior weight;
+    ground / ground_alpha: the same for the road plane at the camera's height (slam/ground.py), kept apart
+    from the depth prior so that the map and the monocular checks see only the latter; the BA takes both
+    (`priors`).
     """
 
     def __init__(self, height: int, width: int, capacity: int = 64):
@@ -21,6 +24,8 @@ class KeyframeBuffer:
         self.disps = torch.ones(capacity, height, width, dtype=torch.float64)
         self.prior = torch.zeros(capacity, height, width, dtype=torch.float64)
         self.alpha = torch.zeros(capacity, height, width, dtype=torch.float64)
+        self.ground = torch.zeros(capacity, height, width, dtype=torch.float64)
+        self.ground_alpha = torch.zeros(capacity, height, width, dtype=torch.float64)
         self.frame_index: list[int] = []
         self.timestamp: list[float] = []
         self.segment: list[int] = []
@@ -33,7 +38,7 @@ class KeyframeBuffer:
     def _grow(self) -> None:
         extra = len(self.poses)
         self.poses = torch.cat([self.poses, lie.identity(extra)])
-        for name in ("disps", "prior", "alpha"):
+        for name in ("disps", "prior", "alpha", "ground", "ground_alpha"):
             old = getattr(self, name)
             setattr(self, name, torch.cat([old, torch.zeros_like(old)]))
 
@@ -61,3 +66,16 @@ class KeyframeBuffer:
 
     def has_prior(self) -> bool:
         return bool((self.alpha[: self.count] > 0).any())
+
+    def priors(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(prior inverse depth, weight) of keyframes `idx` for the BA: the depth prior and the ground prior as
+        one quadratic term, α₁(d − p₁)² + α₂(d − p₂)² = (α₁ + α₂)(d − p̄)² + const with p̄ their α-weighted
+        mean."""
+        a1, a2 = self.alpha[idx], self.ground_alpha[idx]
+        total = a1 + a2
+        mean = (a1 * self.prior[idx] + a2 * self.ground[idx]) / torch.where(total > 0, total, torch.ones_like(total))
+        return torch.where(total > 0, mean, torch.zeros_like(mean)), total
+
+    def constrains_scale(self, first: int, last: int) -> bool:
+        """Whether a depth or ground prior fixes the metric scale of keyframes first..last."""
+        return bool((self.alpha[first:last + 1] > 0).any() or (self.ground_alpha[first:last + 1] > 0).any())

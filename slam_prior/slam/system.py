@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 
 import cv2
 import numpy as np
@@ -18,6 +18,7 @@ import torch
 from slam_prior.camera import Pinhole
 from slam_prior.errors import SlamPriorError
 from slam_prior.geometry import lie
+from slam_prior.geometry.projective import reproject
 from slam_prior.geometry.resample import masked_area_resize, mean_inverse_depth
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.backend import BackendOptions, global_ba
@@ -25,6 +26,7 @@ from slam_prior.slam.correspondence import CorrespondenceSource, DisFlow, DisFlo
 from slam_prior.slam.filler import FrameRecord, fill
 from slam_prior.slam.frontend import Frontend, FrontendOptions
 from slam_prior.slam.graph import FactorGraph
+from slam_prior.slam.ground import GroundOptions, GroundTracker
 from slam_prior.slam.keyframes import KeyframeBuffer
 from slam_prior.slam.motion_filter import Motion, MotionFilter, chained_seed
 from slam_prior.slam.se3_library import se3_library
@@ -54,6 +56,9 @@ class SlamConfig:
     relocalise_keyframes: int = 4  # recent keyframes of the segment an unmatched frame is tried against
     prior_alpha: float = 0.5  # weight of the relative prior residual ((d − d_prior) / d_prior)²
     prior_confidence: bool = True  # scale the prior weight by the prediction's confidence when present
+    camera_height: float | None = None  # m, the optical centre above the road it drives on: road planes then
+    # hold the BA to metric scale (slam/ground.py); None: no ground constraint
+    ground: GroundOptions = field(default_factory=GroundOptions)
     run_global_ba: bool = True  # global BA at terminate()
     refine_filled: bool = True  # motion-only refinement of non-keyframe poses
     lie_library: str = "pypose"  # or "lietorch" (princeton-vl lietorch, optional): see slam/se3_library.py
@@ -78,6 +83,10 @@ class SlamConfig:
             raise SlamPriorError(f"height {self.height} must be a multiple of ba_stride {self.ba_stride}")
         if self.lost_after < 1:
             raise SlamPriorError(f"lost_after {self.lost_after}: at least 1 unmatched frame must end a segment")
+        height = self.camera_height
+        if height is not None and not (isinstance(height, int | float) and np.isfinite(height) and height > 0):
+            raise SlamPriorError(f"camera height {height!r}: give the optical centre's height above the ground "
+                                 "in metres (KITTI: 1.65)")
 
 
 class KeyframeDepths(Sequence):
@@ -180,7 +189,8 @@ class SlamSystem:
         self._prior_wait = [0.0, 0.0]  # wall and CPU seconds of on-demand predictions in this track()
         self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
                       "unmatched_frames": 0, "relocalised": 0, "waited_for_parallax": 0,
-                      "started_without_parallax": 0, "track_seconds": 0.0,
+                      "started_without_parallax": 0, "ground_planes": 0, "ground_rejected": 0,
+                      "ground_seconds": 0.0, "track_seconds": 0.0,
                       "track_cpu_seconds": 0.0}
 
     # ------------------------------------------------------------------ set-up
@@ -195,6 +205,8 @@ class SlamSystem:
         self.graph = FactorGraph(self.buffer, self.source, self.intrinsics)
         self.frontend = Frontend(self.graph, c.frontend, c.ba)
         self.motion = MotionFilter(self.source, self.intrinsics, c.ba)
+        self.ground = None if c.camera_height is None else GroundTracker(c.camera_height, c.ground, self.camera,
+                                                                           self.ba_camera)
 
     def _working_image(self, frame: Frame) -> np.ndarray:
         if self.input_camera is None:
@@ -270,13 +282,61 @@ class SlamSystem:
         self._prior_wait[1] += time.process_time() - start_cpu
         return value
 
-    def _add_keyframe(self, frame, features, pose, prediction) -> int:
+    def _add_keyframe(self, frame, rgb, features, pose, prediction) -> int:
         prior, alpha = self._prior(self._resolve(prediction))
         last = self.buffer.count - 1 if self.buffer.count else None
         disps = self._initial_disps(prior, last)
         k = self.buffer.append(frame.index, frame.timestamp, self.segment, features, pose, disps, prior, alpha)
+        if self.ground is not None:
+            self.ground.add_image(k, rgb)
         self.stats["keyframes"] += 1
         return k
+
+    def _ground_prior(self, k: int) -> None:
+        """The road plane of keyframe k − 1 from the pair (k − 1, k) as a ground prior on its inverse depths;
+        the first plane of a segment without a depth prior rescales the segment to it."""
+        g, b = self.ground, self.buffer
+        a = k - 1
+        if g is None or a < b.segment_start(k) or a not in g.features:
+            return
+        began = time.perf_counter()
+        M = lie.matrix(b.poses[[a, k]])
+        relative = (M[1] @ lie.invert_matrix(M[:1])[0]).numpy()
+        R, t, R_cw = relative[:3, :3], relative[:3, 3], M[0, :3, :3].numpy()
+        rep = reproject(b.poses[: b.count], b.disps[: b.count], self.intrinsics, torch.tensor([a, k]),
+                        torch.tensor([k, a]))
+        seeds = torch.where(rep.valid[..., None], rep.coords, torch.full_like(rep.coords, float("nan"))).numpy()
+        plane = g.fit(a, k, R, t, seeds[0], seeds[1], R_cw)
+        if plane is None:
+            self.stats["ground_rejected"] += 1
+        else:
+            start = b.segment_start(a)
+            if b.segment[a] not in g.scaled_segments and not b.constrains_scale(start, k):
+                scale = self.config.camera_height / plane.height
+                self._rescale_segment(start, k, scale)
+                plane = replace(plane, height=self.config.camera_height)
+                logger.debug("keyframe %d: first road plane, segment %d rescaled by %.3f", a, b.segment[a], scale)
+            g.scaled_segments.add(b.segment[a])
+            ground, alpha = g.accept(a, plane, R_cw)
+            ground, alpha = torch.from_numpy(ground), torch.from_numpy(alpha)
+            both = (ground > 0) & (b.prior[a] > 0)
+            if bool(both.any()):  # the depth prior's scale yields to the road's
+                correction = float((ground[both] / b.prior[a][both]).median())
+                b.prior[a] *= correction
+                b.alpha[a] /= correction ** 2
+            b.ground[a], b.ground_alpha[a] = ground, alpha
+            self.stats["ground_planes"] += 1
+        self.stats["ground_seconds"] += time.perf_counter() - began
+
+    def _rescale_segment(self, first: int, last: int, scale: float) -> None:
+        """Scale keyframes first..last about the first one: translations relative to it × scale, inverse
+        depths ÷ scale."""
+        b = self.buffer
+        M = lie.matrix(b.poses[first : last + 1])
+        relative = M @ lie.invert_matrix(M[:1])
+        relative[:, :3, 3] *= scale
+        b.poses[first : last + 1] = lie.from_matrix(relative @ M[:1])
+        b.disps[first : last + 1] /= scale
 
     def track(self, frame: Frame, prediction: DepthPrediction | Callable[[], DepthPrediction | None] | None = None,
               ) -> None:
@@ -296,7 +356,7 @@ class SlamSystem:
         features = self.source.features(rgb)
         self.stats["frames"] += 1
         if self.buffer.count == 0:
-            k = self._add_keyframe(frame, features, lie.identity(1)[0], prediction)
+            k = self._add_keyframe(frame, rgb, features, lie.identity(1)[0], prediction)
             self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
             return
         last = self.buffer.count - 1
@@ -315,11 +375,11 @@ class SlamSystem:
             if motion.matched < self.config.min_matched and not starting:
                 last, motion = self._relocalise(last, features, motion)
             if motion.matched < self.config.min_matched:
-                self._unmatched_frame(frame, features, last, motion, prediction)
+                self._unmatched_frame(frame, rgb, features, last, motion, prediction)
                 return
             self._unmatched = 0
             if last != self.buffer.count - 1:  # relocalised against an older keyframe: far from the last one
-                k = self._add_keyframe(frame, features, motion.pose, prediction)
+                k = self._add_keyframe(frame, rgb, features, motion.pose, prediction)
                 self._no_velocity.add(k)  # the step from the last keyframe is no motion to extrapolate
                 # no extra edge to the keyframe it matched: one tried on the test street's 12 m set-back
                 # placed the following frames 3.5 m off instead of 0.05 m; proximity edges find it when close
@@ -333,12 +393,13 @@ class SlamSystem:
             else:
                 pose = None
             if pose is not None:
-                k = self._add_keyframe(frame, features, pose, prediction)
+                k = self._add_keyframe(frame, rgb, features, pose, prediction)
                 self.frontend.add_keyframe(k)
+                self._ground_prior(k)
                 last, is_keyframe = k, True
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, is_keyframe))
 
-    def _unmatched_frame(self, frame: Frame, features, last: int, motion: Motion, prediction) -> None:
+    def _unmatched_frame(self, frame: Frame, rgb, features, last: int, motion: Motion, prediction) -> None:
         """Record a frame no keyframe matched: skipped (its pose comes from the filler), or, as the
         `lost_after`-th in a row, the first keyframe of a new segment at the last pose."""
         if self._unmatched + 1 < self.config.lost_after:
@@ -356,7 +417,7 @@ class SlamSystem:
             "frame %d: tracking lost (%.0f%% of pixels matched, %d frames in a row); starting segment %d at the "
             "last pose", frame.index, 100 * motion.matched, self.config.lost_after, self.segment,
         )
-        k = self._add_keyframe(frame, features, self.buffer.poses[last].clone(), prediction)
+        k = self._add_keyframe(frame, rgb, features, self.buffer.poses[last].clone(), prediction)
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, k, True))
 
     def _relocalise(self, last: int, features, motion: Motion) -> tuple[int, Motion]:
@@ -431,6 +492,8 @@ class SlamSystem:
             global_ba(self.graph, self.config.global_ba, self.config.ba)
         poses_cw = fill(self.records, self.buffer, self.source, self.intrinsics, self.config.refine_filled, self.se3,
                         self.config.ba)
+        if self.ground is not None:
+            self.stats["ground"] = self._ground_summary()
         self.stats["terminate_seconds"] = time.perf_counter() - start
         self.stats["keyframe_seconds"] = self.frontend.seconds
         self.stats["keyframe_cpu_seconds"] = self.frontend.cpu_seconds
@@ -447,6 +510,24 @@ class SlamSystem:
             segments=np.array(self.buffer.segment, dtype=np.int64),
             stats=dict(self.stats),
         )
+
+    def _ground_summary(self) -> dict:
+        """Keyframes with an accepted road plane and the camera height the BA ends with (m): per keyframe the
+        median over its ground pixels of n·x / d for the final inverse depths d."""
+        b, g = self.buffer, self.ground
+        x, y = np.meshgrid((np.arange(b.width) - self.ba_camera.cx) / self.ba_camera.fx,
+                           (np.arange(b.height) - self.ba_camera.cy) / self.ba_camera.fy)
+        heights = {}
+        for a, plane in sorted(g.planes.items()):
+            mask = (b.ground_alpha[a] > 0).numpy()
+            disps = b.disps[a].numpy()[mask]
+            along = plane.normal[0] * x[mask] + plane.normal[1] * y[mask] + plane.normal[2]
+            heights[b.frame_index[a]] = float(np.median(along / np.maximum(disps, 1e-9)))
+        values = list(heights.values())
+        return {"camera_height": self.config.camera_height, "keyframes_with_ground": len(heights),
+                "share": len(heights) / max(b.count, 1),
+                "median_height": float(np.median(values)) if values else None,
+                "heights": {str(k): round(v, 4) for k, v in heights.items()}}
 
     def _keyframe_depths(self) -> KeyframeDepths:
         n = self.buffer.count

@@ -31,14 +31,15 @@ def run_window_ba(graph: FactorGraph, lo: int, last: int, ba: BAOptions, iterati
     idx = torch.arange(first, last + 1)
     starts = torch.tensor([b.segment_start(int(k)) for k in idx])
     fixed = (idx < lo) | (starts == idx)
-    if not bool((b.alpha[first:last + 1] > 0).any()):
+    if not b.constrains_scale(first, last):
         # monocular: nothing but the poses fixes the scale, so once a segment has more than two
         # keyframes its second one stays where the first BA put it (the baseline sets the scale)
         fixed |= (idx == starts + 1) & (last > starts + 1)
     options = BAOptions(**{**ba.__dict__, "iterations": iterations})
+    prior, alpha = b.priors(idx)
     poses, disps, cost = dense_ba(
         b.poses[idx], b.disps[idx], graph.intrinsics, edges.ii - first, edges.jj - first, edges.target,
-        edges.weight, fixed, prior=b.prior[idx], alpha=b.alpha[idx], options=options,
+        edges.weight, fixed, prior=prior, alpha=alpha, options=options,
     )
     if not (torch.isfinite(poses).all() and torch.isfinite(disps).all()):
         logger.warning("local BA over keyframes %d-%d diverged; keeping the previous estimate", first, last)

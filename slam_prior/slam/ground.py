@@ -1,0 +1,251 @@
+"""The road plane of a keyframe, from the optical flow to the next keyframe and the BA's relative pose, and the
+inverse-depth prior that puts it at the camera's known height above the ground.
+
+Why not from the BA depths: at the BA resolution only a few dozen of the lower image's pixels are matched on
+a textureless road, and planes fitted to the BA depths tilt by ~20°. The flow at the flow resolution (4× the
+BA's) is dense there; with the relative pose (R, t) of the pair, each flow vector triangulates its pixel's
+inverse depth ρ (in the BA's units), and a plane n·X = h of the camera frame is linear in it: ρ = (n / h)·x for
+the ray x = (x, y, 1) of the pixel. A RANSAC over three-point planes among the lower image's pixels, then a
+least-squares refinement on the inliers, gives m = n / h; a plane passes when its normal is within
+`max_tilt` of the camera's down axis (the first one) or within `max_change` of the previous keyframes'
+ground normal in the world, when enough of the pixels agree and they spread across the image (a parked car,
+a kerb or a wall is not the road). Frames: OpenCV camera (x right, y down, z forward); pixels at the flow
+resolution.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from slam_prior.camera import Pinhole, pixel_coordinates
+
+
+@dataclass
+class GroundOptions:
+    """How road planes are found and weighted (the camera height itself is `SlamConfig.camera_height`)."""
+
+    alpha: float = 2.0  # weight of the relative ground residual ((d − d_ground) / d_ground)² of a ground pixel
+    top: float = 0.1  # ground pixels lie below the principal point by this share of the image height
+    sample_step: int = 2  # flow pixels between the sampled pixels
+    min_parallax: float = 0.5  # flow px: a pixel's flow must move this much off the rotation-only flow
+    fb_max: float = 1.0  # flow px of forward-backward disagreement above which a pixel is not used
+    iterations: int = 200  # RANSAC hypotheses (seeded: the same pixels give the same plane)
+    scored_pixels: int = 800  # pixels the hypotheses are ranked on (the best is then refined on all)
+    inlier_px: float = 0.75  # flow px: how far the plane may put an inlier from where its flow ends
+    min_inlier_share: float = 0.4  # of the usable lower-image pixels
+    min_width_share: float = 0.3  # the inliers' spread (5th to 95th percentile of u) as a share of the width
+    max_tilt: float = 25.0  # degrees between the first plane's normal and the camera's down axis
+    max_change: float = 6.0  # degrees between a plane's world normal and the running ground normal
+    refinements: int = 1  # flows seeded by the last plane after the first one seeded by the BA
+
+
+@dataclass
+class GroundPlane:
+    """A road plane n·X = height in a camera frame (height in the BA's units) and the pixels that support it."""
+
+    normal: np.ndarray  # (3,) unit, pointing from the camera to the ground
+    height: float  # distance of the camera from the plane, in the BA's units
+    inliers: np.ndarray  # (H, W) bool at the flow resolution
+    share: float  # inliers among the usable lower-image pixels
+
+
+def triangulate_inverse_depth(rays: np.ndarray, targets: np.ndarray, R: np.ndarray, t: np.ndarray,
+                              min_parallax: float, camera: Pinhole) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse depths ρ (N,) in frame a of pixels with rays (N, 3) (z = 1) seen at `targets` (N, 2) pixels of
+    frame b, for X_b = R·X_a + t: the least-squares ρ of u_b(p_z + t_z ρ) = p_x + t_x ρ (and v) with p = R·x.
+    Also the pixels a unit of ρ moves each point by (so that an error in ρ becomes one in pixels), and
+    whether each is usable: ρ > 0 and a parallax (the flow's shift off the rotation-only flow) of at least
+    `min_parallax` pixels."""
+    p = rays @ R.T
+    u = (targets[:, 0] - camera.cx) / camera.fx
+    v = (targets[:, 1] - camera.cy) / camera.fy
+    a = np.stack([u * t[2] - t[0], v * t[2] - t[1]], axis=1)
+    b = np.stack([p[:, 0] - u * p[:, 2], p[:, 1] - v * p[:, 2]], axis=1)
+    scale = np.array([camera.fx, camera.fy]) / np.maximum(np.abs(p[:, 2:3]), 1e-9)  # normalised -> pixels
+    a_px, b_px = a * scale, b * scale
+    norm = (a_px * a_px).sum(1)
+    rho = np.where(norm > 0, (a_px * b_px).sum(1) / np.maximum(norm, 1e-18), 0.0)
+    pixels_per_rho = np.sqrt(norm)
+    return rho, pixels_per_rho, (rho > 0) & (pixels_per_rho * np.abs(rho) >= min_parallax)
+
+
+def fit_plane(rays: np.ndarray, rho: np.ndarray, pixels_per_rho: np.ndarray, options: GroundOptions,
+              seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """m (3,) with ρ ≈ m·x and the inlier mask (the plane within `inlier_px` of the flow), by RANSAC over
+    three-point planes, then least squares weighted by each pixel's sensitivity."""
+    rng = np.random.default_rng(seed)
+    n = len(rho)
+    picks = rng.integers(0, n, size=(options.iterations, 3))
+    picks = picks[(picks[:, 0] != picks[:, 1]) & (picks[:, 0] != picks[:, 2]) & (picks[:, 1] != picks[:, 2])]
+    systems, values = rays[picks], rho[picks]
+    solvable = np.abs(np.linalg.det(systems)) > 1e-12
+    hypotheses = np.linalg.solve(systems[solvable], values[solvable][..., None])[..., 0]  # (M, 3)
+    scored = rng.permutation(n)[: options.scored_pixels]  # hypotheses are ranked on a subset
+    errors = pixels_per_rho[scored] * np.abs(hypotheses @ rays[scored].T - rho[scored])  # (M, S) pixels
+    counts = (errors < options.inlier_px).sum(1)
+    if not len(counts):
+        return np.zeros(3), np.zeros(n, bool)
+    m = hypotheses[int(np.argmax(counts))]
+    best = pixels_per_rho * np.abs(rays @ m - rho) < options.inlier_px
+    best_count = int(best.sum())
+    if best_count < 3:
+        return np.zeros(3), best
+    for _ in range(2):  # refine on the inliers: errors in pixels
+        w = pixels_per_rho[best]
+        m = np.linalg.lstsq(rays[best] * w[:, None], rho[best] * w, rcond=None)[0]
+        best = pixels_per_rho * np.abs(rays @ m - rho) < options.inlier_px
+    return m, best
+
+
+def angle_between(a: np.ndarray, b: np.ndarray) -> float:
+    """Degrees between two vectors."""
+    c = float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
+def ground_rows(camera: Pinhole, options: GroundOptions) -> int:
+    """The first image row where ground pixels are looked for."""
+    return min(camera.height - 1, max(0, int(camera.cy + options.top * camera.height)))
+
+
+def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhole, R: np.ndarray, t: np.ndarray,
+                    options: GroundOptions, expected_normal: np.ndarray | None) -> GroundPlane | None:
+    """The road plane in frame a from the flow a -> b (H, W, 2 at the resolution of `camera`), its
+    forward-backward error (H, W), and X_b = R·X_a + t; `expected_normal`: the ground normal in frame a that
+    the previous keyframes give (None: the first plane, checked against the camera's down axis). None when
+    no plane passes."""
+    H, W = flow.shape[:2]
+    grid = pixel_coordinates(H, W)
+    rows = np.zeros((H, W), bool)
+    rows[ground_rows(camera, options):, :] = True
+    sample = np.zeros((H, W), bool)
+    sample[:: options.sample_step, :: options.sample_step] = True
+    usable = rows & sample & (backward_error < options.fb_max) & np.isfinite(flow).all(-1)
+    if usable.sum() < 30:
+        return None
+    uv = grid[usable]
+    rays = np.stack([(uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy, np.ones(len(uv))], 1)
+    rho, pixels_per_rho, ok = triangulate_inverse_depth(rays, uv + flow[usable], R, t, options.min_parallax, camera)
+    if ok.sum() < 30:
+        return None
+    m, inliers = fit_plane(rays[ok], rho[ok], pixels_per_rho[ok], options)
+    share = float(inliers.sum() / ok.sum())
+    norm = float(np.linalg.norm(m))
+    if not norm > 0 or share < options.min_inlier_share:
+        return None
+    normal = m / norm
+    reference, bound = (np.array([0.0, 1.0, 0.0]), options.max_tilt) if expected_normal is None else \
+        (expected_normal, options.max_change)
+    if angle_between(normal, reference) > bound:
+        return None
+    u_in = uv[ok][inliers][:, 0]
+    if np.percentile(u_in, 95) - np.percentile(u_in, 5) < options.min_width_share * W:
+        return None
+    mask = np.zeros((H, W), bool)
+    where = np.flatnonzero(usable.reshape(-1))[ok][inliers]
+    mask.reshape(-1)[where] = True
+    return GroundPlane(normal, 1.0 / norm, mask, share)
+
+
+def ground_inverse_depth(plane: GroundPlane, camera_height: float, ba_camera: Pinhole, inliers_ba: np.ndarray
+                         ) -> np.ndarray:
+    """Metric inverse depth (1/m) of the plane at the ground pixels of the BA grid (0 elsewhere): ρ = n·x / h."""
+    grid = pixel_coordinates(ba_camera.height, ba_camera.width)
+    x = (grid[..., 0] - ba_camera.cx) / ba_camera.fx
+    y = (grid[..., 1] - ba_camera.cy) / ba_camera.fy
+    rho = (plane.normal[0] * x + plane.normal[1] * y + plane.normal[2]) / camera_height
+    return np.where(inliers_ba & (rho > 0), rho, 0.0)
+
+
+def plane_seed(plane: GroundPlane, R: np.ndarray, t: np.ndarray, ba_camera: Pinhole, seed: np.ndarray) -> np.ndarray:
+    """BA-resolution coordinates in frame b of frame a's pixels (h, w, 2): where the plane is in front of the
+    camera, its point's projection (X_b = R·X_a + t); elsewhere `seed`. A flow seeded so finds the road's
+    stretched motion that a seed from the sparse BA depths misses."""
+    grid = pixel_coordinates(ba_camera.height, ba_camera.width)
+    rays = np.stack([(grid[..., 0] - ba_camera.cx) / ba_camera.fx, (grid[..., 1] - ba_camera.cy) / ba_camera.fy,
+                     np.ones(grid.shape[:2])], -1)
+    rho = rays @ plane.normal / plane.height
+    X = rays @ R.T + t * rho[..., None]
+    good = (rho > 0) & (X[..., 2] > 1e-6)
+    z = np.where(good, X[..., 2], 1.0)
+    coords = np.stack([ba_camera.fx * X[..., 0] / z + ba_camera.cx, ba_camera.fy * X[..., 1] / z + ba_camera.cy], -1)
+    return np.where(good[..., None], coords, seed).astype(np.float32)
+
+
+def plane_in_other_frame(plane: GroundPlane, R: np.ndarray, t: np.ndarray) -> GroundPlane:
+    """The plane in frame b (X_b = R·X_a + t): n_b = R·n, h_b = h + n_b·t."""
+    normal = R @ plane.normal
+    return GroundPlane(normal, float(plane.height + normal @ t), plane.inliers, plane.share)
+
+
+class GroundTracker:
+    """Per keyframe pair (a, a + 1) of a segment: the road plane of keyframe a from the working-resolution flow
+    and the BA's relative pose, as an inverse-depth prior on a's ground pixels at the known camera height.
+
+    The flow runs at the working resolution (the BA's flow resolution is half of it): on the KITTI 06 head with
+    the ground-truth relative poses the half-resolution flow put the camera 1.85 m above the road, the working
+    resolution 1.66 m (1.65 m measured by KITTI). Each plane is found three times: from the flow seeded by the
+    BA (the sparse road depths make it miss the road's stretched motion, so only a lenient plane comes out),
+    then twice from a flow seeded by the last plane's homography in both directions."""
+
+    def __init__(self, camera_height: float, options: GroundOptions, camera: Pinhole, ba_camera: Pinhole):
+        import cv2
+
+        from slam_prior.slam.correspondence import DisFlow, DisFlowOptions
+
+        self.camera_height = camera_height
+        self.options = options
+        self.camera, self.ba_camera = camera, ba_camera
+        stride = camera.width // ba_camera.width
+        self.flow = DisFlow(DisFlowOptions(stride, 1, cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST))
+        self.features: dict[int, object] = {}  # keyframe -> working-resolution features, the last two kept
+        self.world_normals: list[np.ndarray] = []  # accepted ground normals in the world frame, latest last
+        self.planes: dict[int, GroundPlane] = {}  # keyframe -> accepted plane
+        self.scaled_segments: set[int] = set()
+
+    def add_image(self, k: int, rgb: np.ndarray) -> None:
+        self.features[k] = self.flow.features(rgb)
+        for old in [j for j in self.features if j < k - 1]:
+            del self.features[old]
+
+    def expected_normal(self, R_cw: np.ndarray) -> np.ndarray | None:
+        """The running ground normal (mean of the last accepted world normals) in a camera with rotation R_cw."""
+        if not self.world_normals:
+            return None
+        mean = np.mean(self.world_normals[-5:], axis=0)
+        return R_cw @ (mean / np.linalg.norm(mean))
+
+    def fit(self, a: int, b: int, R: np.ndarray, t: np.ndarray, seed_ab: np.ndarray, seed_ba: np.ndarray,
+            R_cw: np.ndarray) -> GroundPlane | None:
+        """The plane of keyframe a (X_b = R·X_a + t) or None; seeds: BA-resolution coordinates a -> b, b -> a."""
+        o = self.options
+        lenient = GroundOptions(**{**o.__dict__, "min_inlier_share": o.min_inlier_share / 2,
+                                   "min_width_share": o.min_width_share / 2})
+        expected = self.expected_normal(R_cw)
+        first_row = ground_rows(self.camera, o)
+        flow, error = self.flow.dense_flow(self.features[a], self.features[b], seed_ab, None, first_row)
+        plane = estimate_ground(flow, error, self.camera, R, t, lenient, expected)
+        for _ in range(self.options.refinements):
+            if plane is None:
+                return None
+            forward = plane_seed(plane, R, t, self.ba_camera, seed_ab)
+            backward = plane_seed(plane_in_other_frame(plane, R, t), R.T, -R.T @ t, self.ba_camera, seed_ba)
+            flow, error = self.flow.dense_flow(self.features[a], self.features[b], forward, backward, first_row)
+            plane = estimate_ground(flow, error, self.camera, R, t, o, expected)
+        return plane
+
+    def accept(self, a: int, plane: GroundPlane, R_cw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Record keyframe a's plane; its ground prior (inverse depth 1/m, weight) at the BA resolution."""
+        import cv2
+
+        self.planes[a] = plane
+        self.world_normals.append(R_cw.T @ plane.normal)
+        step = self.options.sample_step
+        density = cv2.resize(plane.inliers.astype(np.float32), self.ba_camera.size, interpolation=cv2.INTER_AREA)
+        ground = density * step * step >= 0.5  # half of a block's sampled pixels are inliers
+        rho = ground_inverse_depth(plane, self.camera_height, self.ba_camera, ground)
+        alpha = np.where(rho > 0, self.options.alpha / np.maximum(rho, 1e-9) ** 2, 0.0)
+        return rho, alpha

@@ -1,0 +1,163 @@
+"""The road plane from flow and a relative pose (slam/ground.py), the ground prior in the BA, and metric scale
+from the camera's height on the analytic street with no depth prior."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from slam_scene import Street, drive, frames
+
+from slam_prior.camera import Pinhole, pixel_coordinates
+from slam_prior.errors import SlamPriorError
+from slam_prior.evaluation.trajectory import align
+from slam_prior.slam import SlamConfig, SlamSystem
+from slam_prior.slam.ground import (
+    GroundOptions,
+    angle_between,
+    estimate_ground,
+    plane_in_other_frame,
+    triangulate_inverse_depth,
+)
+from slam_prior.slam.keyframes import KeyframeBuffer
+from slam_prior.types import Trajectory
+
+FLOW_CAMERA = Pinhole(370.0, 370.0, 319.5, 95.5, 640, 192)
+
+
+def _rotation(yaw: float, pitch: float) -> np.ndarray:
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    return np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]) @ np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
+
+
+def _scene_flow(depth: np.ndarray, R: np.ndarray, t: np.ndarray, camera: Pinhole = FLOW_CAMERA) -> np.ndarray:
+    """Exact flow a -> b of pixels with z-depth `depth` in frame a for X_b = R·X_a + t."""
+    grid = pixel_coordinates(camera.height, camera.width)
+    x = (grid[..., 0] - camera.cx) / camera.fx
+    y = (grid[..., 1] - camera.cy) / camera.fy
+    X = np.stack([x * depth, y * depth, depth], -1) @ R.T + t
+    u = camera.fx * X[..., 0] / X[..., 2] + camera.cx
+    v = camera.fy * X[..., 1] / X[..., 2] + camera.cy
+    return np.stack([u, v], -1) - grid
+
+
+def _road_depth(normal: np.ndarray, height: float, camera: Pinhole = FLOW_CAMERA) -> np.ndarray:
+    """z-depth of the plane normal·X = height (inf where the ray misses it)."""
+    grid = pixel_coordinates(camera.height, camera.width)
+    rays = np.stack([(grid[..., 0] - camera.cx) / camera.fx, (grid[..., 1] - camera.cy) / camera.fy,
+                     np.ones(grid.shape[:2])], -1)
+    along = rays @ normal
+    return np.where(along > 1e-6, height / np.maximum(along, 1e-6), np.inf)
+
+
+MOTION = (_rotation(0.01, 0.002), np.array([0.03, 0.01, -1.2]))  # X_b = R·X_a + t: 1.2 m forward, a slight turn
+TILTED = np.array([0.0, np.cos(np.radians(4.0)), np.sin(np.radians(4.0))])  # a road 4° off the camera's axis
+
+
+def _estimate(depth, noise=0.0, options=None, expected=None):
+    R, t = MOTION
+    flow = _scene_flow(depth, R, t)
+    flow += np.random.default_rng(0).normal(0.0, noise, flow.shape)
+    error = np.where(np.isfinite(flow).all(-1), 0.0, np.inf)
+    return estimate_ground(np.nan_to_num(flow, nan=0.0, posinf=0.0, neginf=0.0), error, FLOW_CAMERA, R, t,
+                           options or GroundOptions(), expected)
+
+
+def test_triangulation_is_exact_without_noise():
+    R, t = MOTION
+    depth = _road_depth(TILTED, 1.65)
+    flow = _scene_flow(depth, R, t)
+    grid = pixel_coordinates(192, 640)
+    rows = slice(120, 190, 7)
+    uv = grid[rows].reshape(-1, 2)
+    rays = np.concatenate([(uv - [FLOW_CAMERA.cx, FLOW_CAMERA.cy]) / FLOW_CAMERA.fx, np.ones((len(uv), 1))], 1)
+    rho, _, ok = triangulate_inverse_depth(rays, uv + flow[rows].reshape(-1, 2), R, t, 0.5, FLOW_CAMERA)
+    assert ok.all()
+    np.testing.assert_allclose(rho, 1.0 / depth[rows].reshape(-1), rtol=1e-9)
+
+
+def test_a_tilted_road_is_recovered_from_noisy_flow():
+    plane = _estimate(_road_depth(TILTED, 1.65), noise=0.2)
+    assert plane is not None
+    assert angle_between(plane.normal, TILTED) < 0.5
+    assert plane.height == pytest.approx(1.65, rel=0.01)
+    assert plane.share > 0.9
+
+
+def test_cars_filling_the_lower_image_are_not_the_road():
+    depth = _road_depth(TILTED, 1.65)
+    grid = pixel_coordinates(192, 640)
+    car = (grid[..., 0] > 60) & (grid[..., 0] < 600) & (depth > 4.0)  # the side of a car 4 m ahead, 540 px wide
+    depth = np.where(car, 4.0, depth)
+    plane = _estimate(depth)
+    assert plane is None or angle_between(plane.normal, TILTED) < 1.0
+
+
+def test_no_ground_gives_no_plane_and_a_sudden_tilt_is_refused():
+    wall = np.full((192, 640), 6.0)  # the lower image sees a wall
+    assert _estimate(wall) is None
+    level = np.array([0.0, 1.0, 0.0])
+    assert _estimate(_road_depth(TILTED, 1.65), expected=level) is not None  # 4°: within the 6° bound
+    steep = np.array([0.0, np.cos(np.radians(12.0)), np.sin(np.radians(12.0))])
+    assert _estimate(_road_depth(steep, 1.65), expected=level) is None
+
+
+def test_a_plane_seen_from_the_other_frame():
+    R, t = MOTION
+    from slam_prior.slam.ground import GroundPlane
+
+    plane = GroundPlane(TILTED, 1.65, np.zeros((2, 2), bool), 1.0)
+    other = plane_in_other_frame(plane, R, t)
+    point_a = np.array([0.7, 0.0, 20.0])
+    point_a[1] = (1.65 - TILTED[0] * point_a[0] - TILTED[2] * point_a[2]) / TILTED[1]  # on the plane
+    point_b = R @ point_a + t
+    assert other.normal @ point_b == pytest.approx(other.height, abs=1e-12)
+
+
+def test_the_ground_and_depth_priors_are_one_quadratic_in_the_ba():
+    buffer = KeyframeBuffer(2, 3, capacity=1)
+    buffer.count = 1
+    rng = np.random.default_rng(0)
+    buffer.prior[0], buffer.alpha[0] = torch.from_numpy(rng.uniform(0.1, 1, (2, 3))), torch.tensor(
+        [[1.0, 0, 2], [0, 3, 0]])
+    buffer.ground[0], buffer.ground_alpha[0] = torch.from_numpy(rng.uniform(0.1, 1, (2, 3))), torch.tensor(
+        [[0.5, 0, 0], [4, 1, 0]])
+    prior, alpha = buffer.priors(torch.tensor([0]))
+    for d in (0.2, 0.7, 1.3):  # the two terms differ from the merged one by a constant in d
+        two = buffer.alpha[0] * (d - buffer.prior[0]) ** 2 + buffer.ground_alpha[0] * (d - buffer.ground[0]) ** 2
+        one = alpha[0] * (d - prior[0]) ** 2
+        if d == 0.2:
+            offset = two - one
+        torch.testing.assert_close(two - one, offset)
+    assert alpha[0, 0, 1] == 0 and prior[0, 0, 1] == 0
+    assert buffer.constrains_scale(0, 0)
+
+
+def test_camera_height_is_checked():
+    for bad in (0.0, -1.65, float("nan"), "1.65"):
+        with pytest.raises(SlamPriorError, match="camera height"):
+            SlamConfig(camera_height=bad)
+
+
+def _run(camera_height):
+    poses = drive(40)
+    frame_list = frames(Street(seed=3), poses)
+    system = SlamSystem(SlamConfig(camera_height=camera_height))
+    for frame in frame_list:
+        system.track(frame)
+    result = system.terminate()
+    estimate = result.trajectory.relative_to_first()
+    truth = Trajectory(estimate.timestamps, poses).relative_to_first()
+    return align(truth, estimate, "sim3")[1].scale, result.stats
+
+
+def test_the_camera_height_makes_a_monocular_run_metric():
+    scale_without, _ = _run(None)
+    scale, stats = _run(1.5)  # the street's ground lies 1.5 m below the camera
+    assert abs(scale_without - 1.0) > 0.3  # monocular: the scale is whatever the start made it
+    # measured 1.029 (Intel Xeon, AMX): the road depths come out at 1.5 m, and the BA's half-resolution flow,
+    # which shrinks the road's stretched motion, makes the translations a few per cent short
+    assert scale == pytest.approx(1.0, abs=0.05)
+    ground = stats["ground"]
+    assert ground["share"] > 0.5
+    assert ground["median_height"] == pytest.approx(1.5, rel=0.02)
