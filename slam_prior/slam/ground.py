@@ -73,9 +73,10 @@ def triangulate_inverse_depth(rays: np.ndarray, targets: np.ndarray, R: np.ndarr
 
 
 def fit_plane(rays: np.ndarray, rho: np.ndarray, pixels_per_rho: np.ndarray, options: GroundOptions,
-              seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+              reference: np.ndarray, bound: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """m (3,) with ρ ≈ m·x and the inlier mask (the plane within `inlier_px` of the flow), by RANSAC over
-    three-point planes, then least squares weighted by each pixel's sensitivity."""
+    three-point planes whose normal lies within `bound` degrees of `reference` (a facade or a car side may
+    have more pixels than the road), then least squares weighted by each pixel's sensitivity."""
     rng = np.random.default_rng(seed)
     n = len(rho)
     picks = rng.integers(0, n, size=(options.iterations, 3))
@@ -83,6 +84,9 @@ def fit_plane(rays: np.ndarray, rho: np.ndarray, pixels_per_rho: np.ndarray, opt
     systems, values = rays[picks], rho[picks]
     solvable = np.abs(np.linalg.det(systems)) > 1e-12
     hypotheses = np.linalg.solve(systems[solvable], values[solvable][..., None])[..., 0]  # (M, 3)
+    norms = np.linalg.norm(hypotheses, axis=1)
+    cosine = hypotheses @ reference / np.maximum(norms, 1e-12)
+    hypotheses = hypotheses[cosine >= math.cos(math.radians(bound))]
     scored = rng.permutation(n)[: options.scored_pixels]  # hypotheses are ranked on a subset
     errors = pixels_per_rho[scored] * np.abs(hypotheses @ rays[scored].T - rho[scored])  # (M, S) pixels
     counts = (errors < options.inlier_px).sum(1)
@@ -131,15 +135,15 @@ def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhol
     rho, pixels_per_rho, ok = triangulate_inverse_depth(rays, uv + flow[usable], R, t, options.min_parallax, camera)
     if ok.sum() < 30:
         return None
-    m, inliers = fit_plane(rays[ok], rho[ok], pixels_per_rho[ok], options)
+    reference, bound = (np.array([0.0, 1.0, 0.0]), options.max_tilt) if expected_normal is None else \
+        (expected_normal, options.max_change)
+    m, inliers = fit_plane(rays[ok], rho[ok], pixels_per_rho[ok], options, reference, bound)
     share = float(inliers.sum() / ok.sum())
     norm = float(np.linalg.norm(m))
     if not norm > 0 or share < options.min_inlier_share:
         return None
     normal = m / norm
-    reference, bound = (np.array([0.0, 1.0, 0.0]), options.max_tilt) if expected_normal is None else \
-        (expected_normal, options.max_change)
-    if angle_between(normal, reference) > bound:
+    if angle_between(normal, reference) > bound:  # the refinement may still turn it
         return None
     u_in = uv[ok][inliers][:, 0]
     if np.percentile(u_in, 95) - np.percentile(u_in, 5) < options.min_width_share * W:
@@ -191,7 +195,8 @@ class GroundTracker:
     BA (the sparse road depths make it miss the road's stretched motion, so only a lenient plane comes out),
     then twice from a flow seeded by the last plane's homography in both directions."""
 
-    def __init__(self, camera_height: float, options: GroundOptions, camera: Pinhole, ba_camera: Pinhole):
+    def __init__(self, camera_height: float, options: GroundOptions, camera: Pinhole, ba_camera: Pinhole,
+                 source=None):
         import cv2
 
         from slam_prior.slam.correspondence import DisFlow, DisFlowOptions
@@ -201,6 +206,12 @@ class GroundTracker:
         self.camera, self.ba_camera = camera, ba_camera
         stride = camera.width // ba_camera.width
         self.flow = DisFlow(DisFlowOptions(stride, 1, cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST))
+        # the first, lenient plane comes from the BA's own (coarser) DIS flow where it has one: a quarter of the
+        # pixels, and only the seed of the working-resolution flow that gives the plane
+        self.coarse = source if isinstance(source, DisFlow) else None
+        if self.coarse is not None:
+            factor = self.coarse.factor
+            self.coarse_camera = ba_camera.resize(ba_camera.width * factor, ba_camera.height * factor)
         self.features: dict[int, object] = {}  # keyframe -> working-resolution features, the last two kept
         self.world_normals: list[np.ndarray] = []  # accepted ground normals in the world frame, latest last
         self.planes: dict[int, GroundPlane] = {}  # keyframe -> accepted plane
@@ -219,15 +230,22 @@ class GroundTracker:
         return R_cw @ (mean / np.linalg.norm(mean))
 
     def fit(self, a: int, b: int, R: np.ndarray, t: np.ndarray, seed_ab: np.ndarray, seed_ba: np.ndarray,
-            R_cw: np.ndarray) -> GroundPlane | None:
-        """The plane of keyframe a (X_b = R·X_a + t) or None; seeds: BA-resolution coordinates a -> b, b -> a."""
+            R_cw: np.ndarray, coarse_features: tuple | None = None) -> GroundPlane | None:
+        """The plane of keyframe a (X_b = R·X_a + t) or None; seeds: BA-resolution coordinates a -> b, b -> a;
+        coarse_features: the BA source's features of a and b."""
         o = self.options
-        lenient = GroundOptions(**{**o.__dict__, "min_inlier_share": o.min_inlier_share / 2,
-                                   "min_width_share": o.min_width_share / 2})
+        # the first plane only seeds the next flow: lenient bounds, the last plane passes the options' own
+        lenient = GroundOptions(**{**o.__dict__, "min_inlier_share": o.min_inlier_share / 4,
+                                   "min_width_share": o.min_width_share / 3, "max_change": 2 * o.max_change})
         expected = self.expected_normal(R_cw)
         first_row = ground_rows(self.camera, o)
-        flow, error = self.flow.dense_flow(self.features[a], self.features[b], seed_ab, None, first_row)
-        plane = estimate_ground(flow, error, self.camera, R, t, lenient, expected)
+        if self.coarse is not None and coarse_features is not None:
+            coarse_row = ground_rows(self.coarse_camera, o)
+            flow, error = self.coarse.dense_flow(*coarse_features, seed_ab, None, coarse_row)
+            plane = estimate_ground(flow, error, self.coarse_camera, R, t, lenient, expected)
+        else:
+            flow, error = self.flow.dense_flow(self.features[a], self.features[b], seed_ab, None, first_row)
+            plane = estimate_ground(flow, error, self.camera, R, t, lenient, expected)
         for _ in range(self.options.refinements):
             if plane is None:
                 return None

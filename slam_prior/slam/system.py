@@ -206,7 +206,7 @@ class SlamSystem:
         self.frontend = Frontend(self.graph, c.frontend, c.ba)
         self.motion = MotionFilter(self.source, self.intrinsics, c.ba)
         self.ground = None if c.camera_height is None else GroundTracker(c.camera_height, c.ground, self.camera,
-                                                                           self.ba_camera)
+                                                                           self.ba_camera, self.source)
 
     def _working_image(self, frame: Frame) -> np.ndarray:
         if self.input_camera is None:
@@ -306,7 +306,7 @@ class SlamSystem:
         rep = reproject(b.poses[: b.count], b.disps[: b.count], self.intrinsics, torch.tensor([a, k]),
                         torch.tensor([k, a]))
         seeds = torch.where(rep.valid[..., None], rep.coords, torch.full_like(rep.coords, float("nan"))).numpy()
-        plane = g.fit(a, k, R, t, seeds[0], seeds[1], R_cw)
+        plane = g.fit(a, k, R, t, seeds[0], seeds[1], R_cw, (b.features[a], b.features[k]))
         if plane is None:
             self.stats["ground_rejected"] += 1
         else:
