@@ -35,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replay a run: take the dataset, prior, SLAM and map settings of a run folder's "
                              "config.yaml; options given here override them")
     parser.add_argument("--out", help="output folder for the run (trajectory_kitti.txt, trajectory_tum.txt, "
-                                      "config.yaml); without it the sequence is only described")
+                                      "config.yaml, the map's mesh and points, metrics.json and plots/ with ground "
+                                      "truth); without it the sequence is only described")
     slam = parser.add_argument_group("slam")
     slam.add_argument("--prior",
                       help="depth prior: none (monocular), gt, noisy-gt (ground truth spoiled like a learned "
@@ -140,8 +141,6 @@ def run(args: argparse.Namespace) -> int:
         readout = dataset.rolling_shutter_readout if args.config is None else 0.0
     if not readout >= 0:
         raise SlamPriorError(f"--rolling-shutter must be ≥ 0 seconds, got {readout}")
-    if readout > 0:
-        print(f"rolling shutter: readout {readout:g} s, corrected in a second tracking pass (--rolling-shutter 0: off)")
     options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=args.map,
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device, precision=args.precision,
                               prior_frames=args.prior_frames,
