@@ -239,3 +239,19 @@ def test_pose_messages_of_each_type_give_the_same_pose():
     }
     for msgtype, msg in messages.items():
         np.testing.assert_allclose(pose_matrix(msg, msgtype), pose, atol=1e-12, err_msg=msgtype)
+
+
+def test_compressed_bayer_keeps_its_pattern_and_rectified_topics_take_the_projection():
+    from slam_prior.datasets.ros_messages import compressed_encoding
+    from slam_prior.datasets.rosbag import is_rectified
+
+    mosaic = np.zeros((4, 6), np.uint8)
+    assert compressed_encoding(mosaic, "bayer_rggb8; png compressed ") == "bayer_rggb8"
+    assert compressed_encoding(mosaic.astype(np.uint16), "bayer_gbrg16; png compressed") == "bayer_gbrg16"
+    assert compressed_encoding(mosaic, "jpeg") == "mono8"
+    assert is_rectified("/cam/image_rect_color/compressed") and not is_rectified("/cam/image_raw")
+    P = np.array([[250.0, 0, 81, 0], [0, 251, 61, 0], [0, 0, 1, 0]])
+    info = SimpleNamespace(k=CAMERA.K.reshape(-1), d=list(CAMERA.dist), p=P.reshape(-1), distortion_model="plumb_bob",
+                           width=160, height=120)
+    rectified = camera_from_info(info, rectified=True)
+    assert (rectified.fx, rectified.fy, rectified.cx, rectified.cy, rectified.dist) == (250, 251, 81, 61, ())

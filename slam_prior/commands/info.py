@@ -8,7 +8,13 @@ from pathlib import Path
 from slam_prior.commands.dataset_args import add_dataset_arguments, ground_truth_line, open_dataset_from_args
 from slam_prior.datasets import resolve_kind
 from slam_prior.datasets.ros_messages import IMAGE_TYPES, camera_from_info
-from slam_prior.datasets.rosbag import camera_info_topic, first_message, open_recording, topics_by_type
+from slam_prior.datasets.rosbag import (
+    camera_info_topic,
+    first_message,
+    is_rectified,
+    open_recording,
+    topics_by_type,
+)
 from slam_prior.errors import SlamPriorError
 
 HELP = ("list a ROS recording's topics (types, counts, rates, the camera of each image topic), or describe a "
@@ -29,8 +35,8 @@ def _image_line(reader, topic: str, msgtype: str, topics) -> str:
     if info is None:
         return f"{what}; no camera_info (pass --fx --fy --cx --cy)"
     try:
-        camera = camera_from_info(info)
-    except SlamPriorError as exc:
+        camera = camera_from_info(info, rectified=is_rectified(topic))
+    except (SlamPriorError, AttributeError, ValueError) as exc:
         return f"{what}; {info_topic}: {exc}"
     lens = f", {info.distortion_model} {' '.join(f'{d:g}' for d in camera.dist)}" if camera.distorted else ""
     return (f"{what}; {info_topic}: {camera.width}×{camera.height} fx={camera.fx:.2f} fy={camera.fy:.2f} "

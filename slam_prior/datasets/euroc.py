@@ -2,7 +2,7 @@
 `mav0/cam0/sensor.yaml` (intrinsics [fu, fv, cu, cv], resolution, distortion_model radial-tangential or
 equidistant, distortion_coefficients, T_BS: the camera's pose in the body frame).
 
-Ground truth (optional): `state_groundtruth_estimate0/data.csv`, else `vicon0/data.csv` (timestamp, position,
+Ground truth (optional): `state_groundtruth_estimate0/data.csv`, else `vicon0` or `mocap0` (timestamp, position,
 quaternion w x y z of the sensor S in the world R), turned into camera poses T_RC = T_RS · T_BS(S)⁻¹ · T_BS(cam)
 with the sensors' `sensor.yaml`; paired with the frames by nearest timestamp within `max_dt` seconds.
 (`leica0` has positions only, no orientation, so it cannot give camera poses and is not read.)
@@ -24,7 +24,8 @@ from slam_prior.errors import SlamPriorError
 from slam_prior.geometry.rotation import quat_xyzw_to_matrix
 from slam_prior.types import Frame
 
-GROUND_TRUTH_SENSORS = ("state_groundtruth_estimate0", "vicon0")  # looked for in this order
+GROUND_TRUTH_SENSORS = ("state_groundtruth_estimate0", "vicon0", "mocap0")  # looked for in this order (mocap0:
+# TUM VI, the same columns)
 DISTORTION_MODELS = ("radial-tangential", "equidistant")
 
 
@@ -38,7 +39,7 @@ def mav_folder(path: Path) -> Path | None:
 
 def read_csv(path: Path, columns: int) -> np.ndarray:
     """Rows of an ASL csv file ('#' header, comma-separated numbers) with at least `columns` fields, as float64
-    (the first, a timestamp in ns, is exact below 2^53 ns = 104 days)."""
+    (the first, a timestamp in ns since 1970, rounds to 256 ns: far below the pairing tolerance)."""
     if not path.is_file():
         raise SlamPriorError(f"{path}: file not found")
     rows = []
@@ -156,9 +157,15 @@ def _ground_truth(mav: Path, body_camera: np.ndarray, timestamps: np.ndarray,
     data = read_csv(sensor / "data.csv", 8)
     body_sensor = body_from_sensor(read_sensor_yaml(sensor / "sensor.yaml"), sensor / "sensor.yaml") \
         if (sensor / "sensor.yaml").is_file() else np.eye(4)
+    bad = np.flatnonzero(~(np.linalg.norm(data[:, 4:8], axis=1) > 0))
+    if len(bad):
+        raise SlamPriorError(f"{sensor / 'data.csv'}: row {bad[0] + 1} of the poses has a zero quaternion")
     world_sensor = np.tile(np.eye(4), (len(data), 1, 1))
     world_sensor[:, :3, :3] = quat_xyzw_to_matrix(data[:, [5, 6, 7, 4]])  # columns q_w q_x q_y q_z
     world_sensor[:, :3, 3] = data[:, 1:4]
     world_camera = world_sensor @ np.linalg.inv(body_sensor) @ body_camera
     nearest = associate(timestamps, data[:, 0] * 1e-9, max_dt)
+    if not (nearest >= 0).any():
+        raise SlamPriorError(f"{sensor / 'data.csv'}: no pose within {max_dt} s of any camera frame; are both on "
+                             "the same clock?")
     return [world_camera[j].copy() if j >= 0 else None for j in nearest]

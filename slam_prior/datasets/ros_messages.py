@@ -49,7 +49,7 @@ def stamp_seconds(msg) -> float:
 
 
 def _layout(encoding: str) -> tuple[int, int]:
-    if encoding.startswith("bayer_"):
+    if encoding.startswith("bayer_") and encoding[6:10] in _BAYER_TO_RGB and encoding[10:] in ("8", "16"):
         return 1, 2 if encoding.endswith("16") else 1
     if encoding not in _LAYOUTS:
         raise SlamPriorError(f"image encoding {encoding!r} is not supported; use one of {', '.join(ENCODINGS)}")
@@ -103,24 +103,35 @@ def decode_compressed(msg) -> np.ndarray:
     return image
 
 
-def compressed_encoding(image: np.ndarray) -> str:
-    """The raw encoding of a decoded compressed image (OpenCV decodes colour as BGR)."""
+def compressed_encoding(image: np.ndarray, fmt: str = "") -> str:
+    """The raw encoding of a decoded compressed image (OpenCV decodes colour as BGR). A Bayer image is
+    compressed as it is (format 'bayer_rggb8; png compressed'): the pattern before the ';' is kept, so that
+    it is demosaiced."""
+    original = fmt.split(";")[0].strip().lower()
     if image.ndim == 2:
+        if original.startswith("bayer_") and original[6:10] in _BAYER_TO_RGB:
+            return f"{original[:10]}{16 if image.dtype == np.uint16 else 8}"
         return "mono16" if image.dtype == np.uint16 else "mono8"
     return {3: "bgr8", 4: "bgra8"}[image.shape[2]]
 
 
-def camera_from_info(msg) -> Pinhole:
-    """Intrinsics and distortion of a sensor_msgs/CameraInfo (K; D by distortion_model)."""
+def camera_from_info(msg, rectified: bool = False) -> Pinhole:
+    """Intrinsics and distortion of a sensor_msgs/CameraInfo (K; D by distortion_model); for a rectified
+    image topic (image_rect…) the projection P's left 3×3 and no distortion, as image_proc publishes them."""
     K = np.asarray(field(msg, "k", "K"), dtype=np.float64).reshape(3, 3)
     dist = tuple(float(d) for d in field(msg, "d", "D"))
+    if rectified:
+        K = np.asarray(field(msg, "p", "P"), dtype=np.float64).reshape(3, 4)[:, :3]
+        dist = ()
     model = msg.distortion_model
     width, height = int(msg.width), int(msg.height)
     if K[0, 0] <= 0:
         raise SlamPriorError("camera_info has no intrinsics (K is zero: an uncalibrated camera); pass --fx --fy "
                              "--cx --cy")
-    if int(getattr(msg, "binning_x", 0)) > 1 or int(getattr(msg, "binning_y", 0)) > 1 or getattr(msg, "roi", None) \
-            and int(msg.roi.width) not in (0, width):
+    roi = getattr(msg, "roi", None)
+    cropped = roi is not None and (int(roi.width) not in (0, width) or int(roi.height) not in (0, height)
+                                   or int(roi.x_offset) or int(roi.y_offset))
+    if int(getattr(msg, "binning_x", 0)) > 1 or int(getattr(msg, "binning_y", 0)) > 1 or cropped:
         raise SlamPriorError("camera_info with binning or a region of interest is not supported; pass --fx --fy "
                              "--cx --cy of the published images")
     if not any(dist):

@@ -44,6 +44,7 @@ from slam_prior.types import Frame
 logger = logging.getLogger(__name__)
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+SKIP_AHEAD = 16  # messages the running stream reads past rather than seek (a --stride)
 
 
 def is_recording(path: Path) -> bool:
@@ -86,6 +87,11 @@ def camera_info_topic(image_topic: str, topics: dict[str, tuple[str, int]]) -> s
     return infos[0] if len(infos) == 1 else None
 
 
+def is_rectified(topic: str) -> bool:
+    """Whether an image topic carries rectified images (image_proc's image_rect, image_rect_color)."""
+    return topic.removesuffix("/compressed").rsplit("/", 1)[-1].startswith("image_rect")
+
+
 def choose_image_topic(path: Path, topics: dict[str, tuple[str, int]], topic: str | None) -> str:
     """`topic` checked to be an image topic of the recording, or its only image topic."""
     images = [t for t, (msgtype, _) in topics.items() if msgtype in IMAGE_TYPES]
@@ -106,8 +112,11 @@ def choose_image_topic(path: Path, topics: dict[str, tuple[str, int]], topic: st
 def first_message(reader, topic: str):
     """The first deserialised message of a topic, or None."""
     connections = [c for c in reader.connections if c.topic == topic]
-    for connection, _, raw in reader.messages(connections=connections):
-        return reader.deserialize(raw, connection.msgtype)
+    try:
+        for connection, _, raw in reader.messages(connections=connections):
+            return reader.deserialize(raw, connection.msgtype)
+    except Exception as exc:  # a damaged message or chunk
+        raise SlamPriorError(f"cannot read the first message of {topic} ({type(exc).__name__}: {exc})") from None
     return None
 
 
@@ -121,10 +130,15 @@ def read_pose_topic(path: Path, reader, topic: str) -> tuple[np.ndarray, np.ndar
                              f"TransformStamped, Odometry): {', '.join(found) or 'none'}")
     stamps, poses = [], []
     connections = [c for c in reader.connections if c.topic == topic]
-    for connection, _, raw in reader.messages(connections=connections):
-        msg = reader.deserialize(raw, connection.msgtype)
-        stamps.append(stamp_seconds(msg))
-        poses.append(pose_matrix(msg, connection.msgtype))
+    try:
+        for connection, _, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            stamps.append(stamp_seconds(msg))
+            poses.append(pose_matrix(msg, connection.msgtype))
+    except SlamPriorError as exc:
+        raise SlamPriorError(f"{path}: {topic}: {exc}") from None
+    except Exception as exc:
+        raise SlamPriorError(f"{path}: cannot read {topic} ({type(exc).__name__}: {exc})") from None
     order = np.argsort(stamps, kind="stable")
     return np.asarray(stamps)[order], np.asarray(poses).reshape(-1, 4, 4)[order]
 
@@ -164,6 +178,7 @@ class RosBag(FrameSequence):
             self.gt_poses = [gt_poses[j].copy() if j >= 0 else None for j in nearest]
         elif ground_truth is not None:
             self.gt_poses = frame_poses(ground_truth, self.timestamps, max_dt)
+        self._stream, self._next_position = None, -1  # the readers above moved the file position
 
     def _index(self) -> None:
         """Receive times (ns) and header stamps (s) of the topic's messages; frames sorted by stamp."""
@@ -196,7 +211,7 @@ class RosBag(FrameSequence):
             raise SlamPriorError(f"{self.path}: no camera_info for {self.topic}; pass --fx (and --fy --cx --cy, "
                                  "--dist) in pixels")
         try:
-            camera = camera_from_info(msg)
+            camera = camera_from_info(msg, rectified=is_rectified(self.topic))
         except SlamPriorError as exc:
             raise SlamPriorError(f"{self.path}: {info_topic}: {exc}") from None
         if camera.size != (width, height):
@@ -208,21 +223,29 @@ class RosBag(FrameSequence):
         return len(self._order)
 
     def _message(self, position: int):
-        """The deserialised message at a position of the recording (a running stream when read in order)."""
+        """The deserialised message at a position of the recording: from the running stream when it is read
+        in order or a few messages ahead (a stride), else from a seek to its receive time."""
         with self._lock:
-            if self._stream is None or position != self._next_position:
-                start = int(self._receive[position])
-                self._stream = self._reader.messages(connections=self._connections, start=start)
-                for _ in range(self._tie[position]):
-                    next(self._stream)
             try:
+                ahead = position - self._next_position
+                if self._stream is not None and 0 < ahead <= SKIP_AHEAD:
+                    for _ in range(ahead):
+                        next(self._stream)
+                elif self._stream is None or ahead != 0:
+                    self._stream, self._next_position = None, -1
+                    start = int(self._receive[position])
+                    stream = self._reader.messages(connections=self._connections, start=start)
+                    for _ in range(self._tie[position]):
+                        next(stream)
+                    self._stream = stream
                 connection, _, raw = next(self._stream)
-            except Exception as exc:
-                self._stream = None
+                message = self._reader.deserialize(raw, connection.msgtype)
+            except Exception as exc:  # StopIteration included: the recording ended early
+                self._stream, self._next_position = None, -1
                 raise SlamPriorError(f"{self.path}: cannot read message {position} of {self.topic} "
                                      f"({type(exc).__name__}: {exc})") from None
             self._next_position = position + 1
-            return self._reader.deserialize(raw, connection.msgtype), connection.msgtype
+            return message, connection.msgtype
 
     def _pixels(self, index: int) -> tuple[np.ndarray, str]:
         msg, msgtype = self._message(int(self._order[index]))
@@ -230,7 +253,7 @@ class RosBag(FrameSequence):
         try:
             if msgtype.endswith("CompressedImage"):
                 pixels = decode_compressed(msg)
-                return pixels, compressed_encoding(pixels)
+                return pixels, compressed_encoding(pixels, msg.format)
             return raw_pixels(msg), msg.encoding
         except SlamPriorError as exc:
             raise SlamPriorError(f"{where}: {exc}") from None

@@ -50,6 +50,8 @@ def _header(typestore, ros1: bool, seconds: float, frame_id: str, seq: int):
 
 
 def _image_message(typestore, header, image: np.ndarray, compression: str | None, quality: int):
+    if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+        raise SlamPriorError(f"frames to record must be H×W or H×W×3 uint8, got {image.dtype} {image.shape}")
     grey = image.ndim == 2
     if compression is not None:
         bgr = image if grey else cv2.cvtColor(image, cv2.COLOR_RGB2BGR)

@@ -41,6 +41,12 @@ class GroundOptions:
     max_change: float = 6.0  # degrees between a plane's world normal and the running ground normal
     refinements: int = 1  # flows seeded by the last plane after the first one seeded by the BA
 
+    def __post_init__(self) -> None:
+        if self.refinements < 1:
+            from slam_prior.errors import SlamPriorError
+
+            raise SlamPriorError(f"ground refinements {self.refinements}: at least 1 (the first plane is lenient)")
+
 
 @dataclass
 class GroundPlane:
@@ -64,12 +70,18 @@ def triangulate_inverse_depth(rays: np.ndarray, targets: np.ndarray, R: np.ndarr
     v = (targets[:, 1] - camera.cy) / camera.fy
     a = np.stack([u * t[2] - t[0], v * t[2] - t[1]], axis=1)
     b = np.stack([p[:, 0] - u * p[:, 2], p[:, 1] - v * p[:, 2]], axis=1)
-    scale = np.array([camera.fx, camera.fy]) / np.maximum(np.abs(p[:, 2:3]), 1e-9)  # normalised -> pixels
-    a_px, b_px = a * scale, b * scale
-    norm = (a_px * a_px).sum(1)
-    rho = np.where(norm > 0, (a_px * b_px).sum(1) / np.maximum(norm, 1e-18), 0.0)
+    # an equation's error is one in pixels once divided by the point's depth ratio z_b / z_a = p_z + t_z·ρ:
+    # solve with p_z first, then again with the ρ found
+    depth_ratio = np.abs(p[:, 2])
+    for _ in range(2):
+        scale = np.array([camera.fx, camera.fy]) / np.maximum(depth_ratio, 1e-9)[:, None]
+        a_px, b_px = a * scale, b * scale
+        norm = (a_px * a_px).sum(1)
+        rho = np.where(norm > 0, (a_px * b_px).sum(1) / np.maximum(norm, 1e-18), 0.0)
+        ahead = p[:, 2] + t[2] * rho  # > 0: in front of camera b
+        depth_ratio = np.abs(ahead)
     pixels_per_rho = np.sqrt(norm)
-    return rho, pixels_per_rho, (rho > 0) & (pixels_per_rho * np.abs(rho) >= min_parallax)
+    return rho, pixels_per_rho, (rho > 0) & (ahead > 0) & (pixels_per_rho * np.abs(rho) >= min_parallax)
 
 
 def fit_plane(rays: np.ndarray, rho: np.ndarray, pixels_per_rho: np.ndarray, options: GroundOptions,
@@ -255,15 +267,18 @@ class GroundTracker:
             plane = estimate_ground(flow, error, self.camera, R, t, o, expected)
         return plane
 
-    def accept(self, a: int, plane: GroundPlane, R_cw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Record keyframe a's plane; its ground prior (inverse depth 1/m, weight) at the BA resolution."""
+    def accept(self, a: int, plane: GroundPlane, R_cw: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """Keyframe a's ground prior (inverse depth 1/m, weight) at the BA resolution, the plane recorded; None
+        (nothing recorded) when no BA pixel is mostly road."""
         import cv2
 
-        self.planes[a] = plane
-        self.world_normals.append(R_cw.T @ plane.normal)
         step = self.options.sample_step
         density = cv2.resize(plane.inliers.astype(np.float32), self.ba_camera.size, interpolation=cv2.INTER_AREA)
         ground = density * step * step >= 0.5  # half of a block's sampled pixels are inliers
         rho = ground_inverse_depth(plane, self.camera_height, self.ba_camera, ground)
+        if not (rho > 0).any():
+            return None
+        self.planes[a] = plane
+        self.world_normals.append(R_cw.T @ plane.normal)
         alpha = np.where(rho > 0, self.options.alpha / np.maximum(rho, 1e-9) ** 2, 0.0)
         return rho, alpha

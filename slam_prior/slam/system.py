@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, fields, is_dataclass, replace
+from dataclasses import dataclass, field, fields, is_dataclass
 
 import cv2
 import numpy as np
@@ -307,18 +307,17 @@ class SlamSystem:
                         torch.tensor([k, a]))
         seeds = torch.where(rep.valid[..., None], rep.coords, torch.full_like(rep.coords, float("nan"))).numpy()
         plane = g.fit(a, k, R, t, seeds[0], seeds[1], R_cw, (b.features[a], b.features[k]))
-        if plane is None:
+        prior = None if plane is None else g.accept(a, plane, R_cw)
+        if prior is None:
             self.stats["ground_rejected"] += 1
         else:
             start = b.segment_start(a)
             if b.segment[a] not in g.scaled_segments and not b.constrains_scale(start, k):
                 scale = self.config.camera_height / plane.height
                 self._rescale_segment(start, k, scale)
-                plane = replace(plane, height=self.config.camera_height)
                 logger.debug("keyframe %d: first road plane, segment %d rescaled by %.3f", a, b.segment[a], scale)
             g.scaled_segments.add(b.segment[a])
-            ground, alpha = g.accept(a, plane, R_cw)
-            ground, alpha = torch.from_numpy(ground), torch.from_numpy(alpha)
+            ground, alpha = (torch.from_numpy(v) for v in prior)
             both = (ground > 0) & (b.prior[a] > 0)
             if bool(both.any()):  # the depth prior's scale yields to the road's
                 correction = float((ground[both] / b.prior[a][both]).median())
