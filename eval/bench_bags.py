@@ -34,6 +34,19 @@ RECORDINGS = (  # label, storage, compression
 )
 
 
+FINDINGS = """
+## What the numbers say
+
+- Raw images in a bag (ROS 1 or ROS 2 MCAP) give the folder run's trajectory exactly: the same pixels, stamps,
+  intrinsics and ground truth reach the tracker (tests/test_euroc.py checks the frames one by one).
+- JPEG at quality 95 changes pixels by a few grey levels, and the monocular runs move by what such a change moves
+  them by (eval/results/robustness.md): +14 % and +18 % ATE on the KITTI heads, and the TUM head's other mode
+  (0.023 m against 0.006 m), the bimodality of that sequence under any perturbation.
+- Reading costs 1–6 % of the tracking time for raw bags and 5–8 % for JPEG (decoding); the folder loaders cost
+  4–30 % (PNG decoding; the TUM folder also reads its depth PNGs).
+"""
+
+
 def record(folder_frames, path: Path, storage: str, compression: str | None) -> Path:
     """The frames of a folder sequence (raw, before undistortion) as a recording at `path`."""
     base = folder_frames
@@ -99,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"{load:.2f} | {tracking:.1f} | {100 * load / tracking:.1f} % |")
             print(line, flush=True)
             text += line + "\n"
-    atomic_write_text(args.results, text)
+    atomic_write_text(args.results, text + FINDINGS)
     print(f"wrote {args.results}")
     return 0
 
