@@ -24,7 +24,7 @@ import yaml
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.evaluation.odometry import evaluate_odometry
-from slam_prior.evaluation.plots import plot_segment_errors, plot_top_view
+from slam_prior.evaluation.plots import plot_ground_heights, plot_segment_errors, plot_top_view
 from slam_prior.evaluation.reconstruction import Views, reconstruction_metrics
 from slam_prior.evaluation.report import odometry_summary, write_json
 from slam_prior.evaluation.trajectory import alignment_for_prior
@@ -436,6 +436,8 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
             metrics["speed"] = speed_summary(summary)
             if "ground" in summary.result.stats:
                 metrics["ground"] = summary.result.stats["ground"]
+                if metrics["ground"]["heights"]:
+                    plot_ground_heights(metrics["ground"], out / "plots" / "ground_height.png")
             write_json(out / "metrics.json", metrics)
     finally:
         viz.close()

@@ -161,3 +161,15 @@ def test_the_camera_height_makes_a_monocular_run_metric():
     ground = stats["ground"]
     assert ground["share"] > 0.5
     assert ground["median_height"] == pytest.approx(1.5, rel=0.02)
+
+
+def test_the_ground_height_plot(tmp_path):
+    import cv2
+
+    from slam_prior.evaluation.plots import plot_ground_heights
+
+    ground = {"camera_height": 1.65, "keyframes_with_ground": 3, "share": 0.75,
+              "heights": {"2": 1.64, "5": 1.66, "9": 1.65}}
+    path = plot_ground_heights(ground, tmp_path / "ground_height.png")
+    image = cv2.imread(str(path))
+    assert image is not None and image.shape[0] > 200 and image.shape[1] > 500

@@ -73,3 +73,20 @@ def plot_segment_errors(result: KittiResult, path: str | Path, title: str = "") 
     if title:
         figure.suptitle(title)
     return _save(figure, path)
+
+
+def plot_ground_heights(ground: dict, path: str | Path) -> Path:
+    """The camera height (m) each keyframe's road plane ends with in the BA, against its frame index, with the
+    given height, as a PNG (`ground`: the `ground` section of metrics.json)."""
+    frames = np.array([int(k) for k in ground["heights"]])
+    heights = np.array(list(ground["heights"].values()), dtype=np.float64)
+    figure = _figure(8, 3.5)
+    ax = figure.add_subplot(1, 1, 1)
+    ax.plot(frames, heights, "bo-", ms=3, lw=0.8, label="road plane in the BA")
+    ax.axhline(ground["camera_height"], color="k", ls="--", lw=1.0, label="given camera height")
+    ax.set_xlabel("frame")
+    ax.set_ylabel("camera height [m]")
+    ax.set_title(f"road planes on {ground['keyframes_with_ground']} keyframes ({100 * ground['share']:.0f} %)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    return _save(figure, path)
