@@ -43,10 +43,12 @@ FINDINGS = """
 - In the BA the ground pixels end at the given height (the "BA camera height" column), yet the trajectory stays
   short of metric (Sim3 scale above 1): the BA's flow weights of the ground pixels are a third to a half of the
   other pixels' (mean edge weight per BA pixel 0.084 vs 0.149 on the KITTI 06 head, 0.046 vs 0.163 on the demo
-  drive: the deformation and texture terms of `DisFlowOptions` down-weight the close road), so the poses follow
-  the free depths of the rest of the image and the monocular drift between the keyframes that have a plane. An
-  inverse-depth prior on the road pins its depths, not the translation. A residual on the keyframe pair's
-  translation length (the plane's height in the BA's units against the given one) is the next step.
+  drive: the deformation and texture terms of `DisFlowOptions` down-weight the close road), so with an
+  inverse-depth prior alone (the road's depths pinned, not the translation) the poses followed the free depths of
+  the rest of the image: Sim3 scale 1.058 (06) and 1.124 (01). Hence the baseline residual (slam/baseline.py):
+  each accepted plane also holds its keyframe pair's translation to the length the plane gives, |t| · H / h.
+- On the demo drive the planes come from the BA's relative poses, which the monocular start leaves poorer than
+  on the KITTI heads; only about half of its keyframes get a plane, and the run stays short of metric.
 """
 
 

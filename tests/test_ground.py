@@ -155,8 +155,8 @@ def test_the_camera_height_makes_a_monocular_run_metric():
     scale_without, _ = _run(None)
     scale, stats = _run(1.5)  # the street's ground lies 1.5 m below the camera
     assert abs(scale_without - 1.0) > 0.3  # monocular: the scale is whatever the start made it
-    # measured 1.029 (Intel Xeon, AMX): the road depths come out at 1.5 m, and the BA's half-resolution flow,
-    # which shrinks the road's stretched motion, makes the translations a few per cent short
+    # measured 1.025 (Intel Xeon, AMX; 1.029 without the baseline residuals): the road depths come out at 1.5 m,
+    # the translations a few per cent short
     assert scale == pytest.approx(1.0, abs=0.05)
     ground = stats["ground"]
     assert ground["share"] > 0.5
@@ -173,3 +173,28 @@ def test_the_ground_height_plot(tmp_path):
     path = plot_ground_heights(ground, tmp_path / "ground_height.png")
     image = cv2.imread(str(path))
     assert image is not None and image.shape[0] > 200 and image.shape[1] > 500
+
+
+def test_the_baseline_residual_jacobian_matches_finite_differences():
+    from slam_prior.geometry import lie
+    from slam_prior.slam.baseline import Baselines, linearise_baselines
+
+    torch.manual_seed(0)
+    poses = lie.retract(lie.identity(3), torch.randn(3, 6, dtype=torch.float64) * 0.5)
+    pairs = Baselines(torch.tensor([0, 1]), torch.tensor([1, 2]), torch.tensor([0.7, 1.3], dtype=torch.float64), 1.0)
+    r, J = linearise_baselines(poses, pairs)
+    M = lie.matrix(poses)
+    t01 = (M[1] @ lie.invert_matrix(M[:1])[0])[:3, 3]
+    assert r[0] == pytest.approx((float(t01.norm()) - 0.7) / 0.7, rel=1e-12)
+    eps = 1e-6
+    for k, (a, b) in enumerate(((0, 1), (1, 2))):
+        numeric = torch.zeros(12, dtype=torch.float64)
+        for c in range(12):
+            xi = torch.zeros(3, 6, dtype=torch.float64)
+            xi[a if c < 6 else b, c % 6] = eps
+            plus = linearise_baselines(lie.retract(poses, xi), pairs)[0][k]
+            xi[a if c < 6 else b, c % 6] = -eps
+            minus = linearise_baselines(lie.retract(poses, xi), pairs)[0][k]
+            numeric[c] = (plus - minus) / (2 * eps)
+        torch.testing.assert_close(J[k], numeric, atol=1e-8, rtol=0)
+    assert pairs.select(1, 2).ii.tolist() == [0] and pairs.select(1, 2).jj.tolist() == [1]

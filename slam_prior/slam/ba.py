@@ -18,6 +18,7 @@ import torch
 
 from slam_prior.geometry import lie
 from slam_prior.geometry.projective import reproject
+from slam_prior.slam.baseline import Baselines, linearise_baselines
 from slam_prior.slam.pose_system import PoseSystem
 from slam_prior.slam.robust import robust_weights
 
@@ -36,6 +37,7 @@ class BAOptions:
     edge_chunk: int = 96  # edges linearised at once (memory bound)
     linearise_dtype: torch.dtype = torch.float32  # residuals and Jacobians; the normal equations, the
     # Schur complement and the solve are always float64
+    baseline_weight: float = 1000.0  # weight of a relative baseline-length residual (slam/baseline.py)
 
 
 def _source_chunks(ii: torch.Tensor, size: int) -> list[torch.Tensor]:
@@ -120,13 +122,15 @@ def dense_ba(
     prior: torch.Tensor | None = None,
     alpha: torch.Tensor | None = None,
     options: BAOptions | None = None,
+    baselines: Baselines | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, float]:
     """Run Gauss–Newton iterations; return (poses, disps, weighted cost at the last linearisation).
 
     poses (N, 7) world-to-camera; disps (N, H, W) inverse depth; intrinsics [fx, fy, cx, cy] at the
     BA resolution; ii, jj (E,) edge source / target frames; target (E, H, W, 2) pixel coordinates in
     frame j; weight (E, H, W, 2) ≥ 0; fixed (N,) bool, poses held constant; prior (N, H, W) inverse
-    depth, 0 where invalid; alpha (N, H, W) prior weights. Targets and weights are read per chunk of
+    depth, 0 where invalid; alpha (N, H, W) prior weights; baselines: metric lengths of keyframe pairs'
+    translations (slam/baseline.py). Targets and weights are read per chunk of
     edges in `options.linearise_dtype` (they may be stored in float32); the rest is float64.
     """
     opt = options or BAOptions()
@@ -176,6 +180,14 @@ def dense_ba(
             rhs.index_add_(0, cj, -u[:, 6:])
             if len(chunks) == 1:
                 cached[n] = Ek
+        if baselines is not None and len(baselines.ii):
+            r, J = linearise_baselines(poses, baselines)
+            H = baselines.weight * J[:, :, None] * J[:, None, :]
+            _scatter_blocks(S, (baselines.ii, baselines.jj), (baselines.ii, baselines.jj), H)
+            g = -baselines.weight * J * r[:, None]
+            rhs.index_add_(0, baselines.ii, g[:, :6])
+            rhs.index_add_(0, baselines.jj, g[:, 6:])
+            cost += float(baselines.weight * (r * r).sum())
         dx = S.solve(rhs, free, opt.lm)
         back = torch.zeros(N, P, dtype=f64)
         for n, idx in enumerate(chunks):

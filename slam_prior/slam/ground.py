@@ -40,6 +40,7 @@ class GroundOptions:
     max_tilt: float = 25.0  # degrees between the first plane's normal and the camera's down axis
     max_change: float = 6.0  # degrees between a plane's world normal and the running ground normal
     refinements: int = 1  # flows seeded by the last plane after the first one seeded by the BA
+    baselines: bool = True  # also hold the pair's translation to the length the plane gives (slam/baseline.py)
 
     def __post_init__(self) -> None:
         if self.refinements < 1:

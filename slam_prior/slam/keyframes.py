@@ -26,6 +26,7 @@ class KeyframeBuffer:
         self.alpha = torch.zeros(capacity, height, width, dtype=torch.float64)
         self.ground = torch.zeros(capacity, height, width, dtype=torch.float64)
         self.ground_alpha = torch.zeros(capacity, height, width, dtype=torch.float64)
+        self.baselines: list[tuple[int, int, float]] = []  # (a, b, metric length of the pair's translation)
         self.frame_index: list[int] = []
         self.timestamp: list[float] = []
         self.segment: list[int] = []
@@ -79,3 +80,12 @@ class KeyframeBuffer:
     def constrains_scale(self, first: int, last: int) -> bool:
         """Whether a depth or ground prior fixes the metric scale of keyframes first..last."""
         return bool((self.alpha[first:last + 1] > 0).any() or (self.ground_alpha[first:last + 1] > 0).any())
+
+    def baseline_constraints(self, weight: float):
+        """The metric baseline lengths as `slam.baseline.Baselines` (buffer indices)."""
+        from slam_prior.slam.baseline import Baselines
+
+        pairs = self.baselines
+        return Baselines(torch.tensor([a for a, _, _ in pairs], dtype=torch.long),
+                         torch.tensor([b for _, b, _ in pairs], dtype=torch.long),
+                         torch.tensor([length for _, _, length in pairs], dtype=torch.float64), weight)

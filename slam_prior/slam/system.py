@@ -311,6 +311,8 @@ class SlamSystem:
         if prior is None:
             self.stats["ground_rejected"] += 1
         else:
+            if self.config.ground.baselines:
+                b.baselines.append((a, k, float(np.linalg.norm(t)) * self.config.camera_height / plane.height))
             start = b.segment_start(a)
             if b.segment[a] not in g.scaled_segments and not b.constrains_scale(start, k):
                 scale = self.config.camera_height / plane.height

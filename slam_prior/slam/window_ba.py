@@ -37,9 +37,10 @@ def run_window_ba(graph: FactorGraph, lo: int, last: int, ba: BAOptions, iterati
         fixed |= (idx == starts + 1) & (last > starts + 1)
     options = BAOptions(**{**ba.__dict__, "iterations": iterations})
     prior, alpha = b.priors(idx)
+    baselines = b.baseline_constraints(ba.baseline_weight).select(first, last) if b.baselines else None
     poses, disps, cost = dense_ba(
         b.poses[idx], b.disps[idx], graph.intrinsics, edges.ii - first, edges.jj - first, edges.target,
-        edges.weight, fixed, prior=prior, alpha=alpha, options=options,
+        edges.weight, fixed, prior=prior, alpha=alpha, options=options, baselines=baselines,
     )
     if not (torch.isfinite(poses).all() and torch.isfinite(disps).all()):
         logger.warning("local BA over keyframes %d-%d diverged; keeping the previous estimate", first, last)
