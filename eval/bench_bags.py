@@ -9,6 +9,7 @@ reading: the seconds to load every frame (decode, undistort) through each loader
 from __future__ import annotations
 
 import argparse
+import shutil
 import statistics
 import sys
 import time
@@ -60,8 +61,6 @@ def record(folder_frames, path: Path, storage: str, compression: str | None) -> 
 
     name = path.with_name(path.name + ".bag") if storage == "ros1" else path
     if name.is_dir():
-        import shutil
-
         shutil.rmtree(name)
     name.unlink(missing_ok=True)
     name.parent.mkdir(parents=True, exist_ok=True)

@@ -143,8 +143,7 @@ def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhol
     usable = rows & sample & (backward_error < options.fb_max) & np.isfinite(flow).all(-1)
     if usable.sum() < 30:
         return None
-    uv = grid[usable]
-    rays = np.stack([(uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy, np.ones(len(uv))], 1)
+    uv, rays = grid[usable], camera.rays()[usable]
     rho, pixels_per_rho, ok = triangulate_inverse_depth(rays, uv + flow[usable], R, t, options.min_parallax, camera)
     if ok.sum() < 30:
         return None
@@ -170,10 +169,7 @@ def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhol
 def ground_inverse_depth(plane: GroundPlane, camera_height: float, ba_camera: Pinhole, inliers_ba: np.ndarray
                          ) -> np.ndarray:
     """Metric inverse depth (1/m) of the plane at the ground pixels of the BA grid (0 elsewhere): ρ = n·x / h."""
-    grid = pixel_coordinates(ba_camera.height, ba_camera.width)
-    x = (grid[..., 0] - ba_camera.cx) / ba_camera.fx
-    y = (grid[..., 1] - ba_camera.cy) / ba_camera.fy
-    rho = (plane.normal[0] * x + plane.normal[1] * y + plane.normal[2]) / camera_height
+    rho = ba_camera.rays() @ plane.normal / camera_height
     return np.where(inliers_ba & (rho > 0), rho, 0.0)
 
 
@@ -181,9 +177,7 @@ def plane_seed(plane: GroundPlane, R: np.ndarray, t: np.ndarray, ba_camera: Pinh
     """BA-resolution coordinates in frame b of frame a's pixels (h, w, 2): where the plane is in front of the
     camera, its point's projection (X_b = R·X_a + t); elsewhere `seed`. A flow seeded so finds the road's
     stretched motion that a seed from the sparse BA depths misses."""
-    grid = pixel_coordinates(ba_camera.height, ba_camera.width)
-    rays = np.stack([(grid[..., 0] - ba_camera.cx) / ba_camera.fx, (grid[..., 1] - ba_camera.cy) / ba_camera.fy,
-                     np.ones(grid.shape[:2])], -1)
+    rays = ba_camera.rays()
     rho = rays @ plane.normal / plane.height
     X = rays @ R.T + t * rho[..., None]
     good = (rho > 0) & (X[..., 2] > 1e-6)

@@ -516,13 +516,12 @@ class SlamSystem:
         """Keyframes with an accepted road plane and the camera height the BA ends with (m): per keyframe the
         median over its ground pixels of n·x / d for the final inverse depths d."""
         b, g = self.buffer, self.ground
-        x, y = np.meshgrid((np.arange(b.width) - self.ba_camera.cx) / self.ba_camera.fx,
-                           (np.arange(b.height) - self.ba_camera.cy) / self.ba_camera.fy)
+        rays = self.ba_camera.rays()
         heights = {}
         for a, plane in sorted(g.planes.items()):
             mask = (b.ground_alpha[a] > 0).numpy()
             disps = b.disps[a].numpy()[mask]
-            along = plane.normal[0] * x[mask] + plane.normal[1] * y[mask] + plane.normal[2]
+            along = rays[mask] @ plane.normal
             heights[b.frame_index[a]] = float(np.median(along / np.maximum(disps, 1e-9)))
         values = list(heights.values())
         return {"camera_height": self.config.camera_height, "keyframes_with_ground": len(heights),
