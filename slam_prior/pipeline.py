@@ -114,23 +114,25 @@ def run_slam(
     prefetch: bool = True,
     precision: str = "auto",
     prior_frames: str = "keyframes",
+    prior_size: tuple[int, int] | None = None,
 ) -> RunSummary:
     """Track every frame of `frames` (a sized, indexable sequence) and write the run folder if given.
 
     `prior`: "none", "gt", "noisy-gt", a DepthPrior checkpoint path or shipped name, or a callable
-    Frame -> DepthPrediction. `seed` seeds the noisy-gt prior; `device` and `precision` (auto, bf16, fp32)
-    are those of a network prior. prior_frames: "keyframes" runs the prior only on the frames that become
-    keyframes (the ones the BA and the map use), when the tracker asks for it; "all" on every frame, in
-    batches ahead of the tracker (the live view then shows every frame's depth). prefetch: load the next
-    frames (and, for "all", predict their depth) in a background thread while the current one is tracked
-    (`prior_seconds`: the time tracking waited for frames and the prior, and that of on-demand predictions).
-    A KeyboardInterrupt stops tracking; the frames tracked so far are
-    finished and written, and the summary says `interrupted`.
+    Frame -> DepthPrediction. `seed` seeds the noisy-gt prior; `device`, `precision` (auto, bf16, fp32) and
+    `prior_size` (its input H, W; None: the model's own) are those of a network prior. prior_frames:
+    "keyframes" runs the prior only on the frames that become keyframes (the ones the BA and the map use),
+    when the tracker asks for it; "all" on every frame, in batches ahead of the tracker (the live view then
+    shows every frame's depth). prefetch: load the next frames (and, for "all", predict their depth) in a
+    background thread while the current one is tracked (`prior_seconds`: the time tracking waited for frames
+    and the prior, and that of on-demand predictions). A KeyboardInterrupt stops tracking; the frames
+    tracked so far are finished and written, and the summary says `interrupted`.
     """
     config = config or SlamConfig()
     viz = visualizer or NullVisualizer()
     prior_name = prior if isinstance(prior, str) or prior is None else getattr(prior, "__name__", "custom")
-    predict = make_prior(prior, seed=seed, device=device, precision=precision) if isinstance(prior, str) else prior
+    predict = (make_prior(prior, seed=seed, device=device, precision=precision, input_size=prior_size)
+               if isinstance(prior, str) else prior)
     system = SlamSystem(config)
     prior_seconds = 0.0
     gt_poses, positions, interrupted = [], {}, False
@@ -327,6 +329,7 @@ class PipelineOptions:
     device: str = "cpu"  # of the depth network
     precision: str = "auto"  # of the depth network: auto (bf16 where the device computes it natively), bf16, fp32
     prior_frames: str = "keyframes"  # the frames the depth prior runs on: keyframes (those that use it) or all
+    prior_size: tuple[int, int] | None = None  # (H, W) input of the depth network; None: the model's own
     progress: bool = True
     prefetch: bool = True  # load the next frames (with prior_frames "all": predict them) in a background thread
     rolling_shutter: float = 0.0  # s, row readout (first to last) of a rolling-shutter camera; > 0: track twice,
@@ -402,7 +405,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     def track(frames, corrected: bool, visualizer: Visualizer | None) -> RunSummary:
         return run_slam(frames, options.prior, options.slam, out, seed=options.seed, progress=options.progress,
                         visualizer=visualizer, device=options.device, prefetch=options.prefetch,
-                        precision=options.precision, prior_frames=options.prior_frames,
+                        precision=options.precision, prior_frames=options.prior_frames, prior_size=options.prior_size,
                         extra_settings={**settings, "rolling_shutter": options.rolling_shutter,
                                         "rolling_shutter_corrected": corrected})
 

@@ -69,9 +69,10 @@ class NoisyGroundTruthPrior:
         return DepthPrediction(depth=noisy.astype(np.float32))
 
 
-def make_prior(name: str, seed: int = 0, device: str = "cpu", precision: str = "auto") -> Prior | None:
+def make_prior(name: str, seed: int = 0, device: str = "cpu", precision: str = "auto",
+               input_size: tuple[int, int] | None = None) -> Prior | None:
     """`none` -> None; `gt`; `noisy-gt`; otherwise a DepthPrior checkpoint path or shipped model name
-    (run at `precision`: auto, bf16 or fp32)."""
+    (run at `precision`: auto, bf16 or fp32, with the network input `input_size` (H, W) or its own)."""
     if name == "none":
         return None
     if name == "gt":
@@ -82,7 +83,7 @@ def make_prior(name: str, seed: int = 0, device: str = "cpu", precision: str = "
         from slam_prior.prior import DepthPrior
     except ImportError as exc:
         raise SlamPriorError(f"prior {name!r}: the depth network is not available ({exc})") from None
-    return NetworkPrior(DepthPrior.load(name, device=device, precision=precision))
+    return NetworkPrior(DepthPrior.load(name, device=device, precision=precision, input_size=input_size))
 
 
 @dataclass

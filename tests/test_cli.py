@@ -27,6 +27,16 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path):
     assert "nope" in lines[0] and "no such file or folder" in lines[0]
 
 
+@pytest.mark.parametrize("size", ["100x300", "308", "axb", "0x532"])
+def test_a_prior_size_that_is_not_two_multiples_of_28_is_refused_in_one_line(tmp_path, capsys, size):
+    write_rgb(tmp_path / "0.png", np.zeros((20, 30, 3), np.uint8))
+    for command in (["run", str(tmp_path), "--fx", "25"], ["depth", str(tmp_path / "0.png"), "--prior", "tiny-synth"]):
+        with pytest.raises(SystemExit) as stop:
+            main([*command, "--prior-size", size])
+        assert stop.value.code == 2
+        assert "--prior-size" in capsys.readouterr().err
+
+
 def test_run_reports_what_it_found(tmp_path, capsys):
     for i in range(3):
         write_rgb(tmp_path / f"{i}.png", np.zeros((20, 30, 3), np.uint8))

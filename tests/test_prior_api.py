@@ -50,6 +50,23 @@ def test_metric_depth_scales_with_focal_length(prior, images):
     np.testing.assert_allclose(far.depth, 2 * near.depth, rtol=1e-5)
 
 
+def test_a_chosen_network_input_size_is_what_the_network_sees_and_the_output_keeps_the_image_size(images):
+    torch.manual_seed(3)
+    small = DepthPrior(build_model("tiny"), OFFICIAL_METADATA, input_size=(56, 168))
+    seen = []
+    small.model.register_forward_hook(lambda module, args, out: seen.append(tuple(args[0].shape)))
+    pred = small.infer(images[0], K)
+    assert seen == [(1, 3, 56, 168)] and pred.depth.shape == (97, 320) and pred.normal.shape == (97, 320, 3)
+    outputs, layouts = small.predict_canonical([images[0]], [Pinhole.coerce(K, 320, 97)])
+    scale = 168 / 320  # the width binds: 97 · 168/320 = 50.9 rows of the 56
+    assert layouts[0].scale == pytest.approx(scale) and layouts[0].resized_hw == (50, 168)
+    # CSTM_label: metric depth = canonical depth × (fx of the resized image) / 1000
+    canonical = restore(outputs["depth"], layouts[0])[0, 0].numpy()
+    np.testing.assert_allclose(pred.depth, np.clip(canonical * K[0] * scale / 1000.0, 0, 300), rtol=1e-5)
+    with pytest.raises(SlamPriorError, match="multiples of 28"):
+        DepthPrior(build_model("tiny"), OFFICIAL_METADATA, input_size=(50, 168))
+
+
 def test_batch_equals_single_images(prior, images):
     batch = prior.infer(images, K)
     assert isinstance(batch, list) and len(batch) == 2

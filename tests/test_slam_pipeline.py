@@ -57,10 +57,11 @@ def test_run_config_replays_a_run(tmp_path, capsys):
     folder = _image_folder(tmp_path / "images")
     first = tmp_path / "first"
     assert main(["run", str(folder), "--fx", "185", "--stride", "2", "--keyframe-flow", "3", "--no-global-ba",
-                 "--no-map", "--no-prefetch", "--precision", "fp32", "--prior-frames", "all", "--out", str(first)]) == 0
+                 "--no-map", "--no-prefetch", "--precision", "fp32", "--prior-frames", "all", "--prior-size", "112x336",
+                 "--out", str(first)]) == 0
     saved = yaml.safe_load((first / "config.yaml").read_text())
     assert saved["dataset"]["fx"] == 185 and saved["dataset"]["stride"] == 2 and saved["prefetch"] is False
-    assert saved["precision"] == "fp32" and saved["prior_frames"] == "all"
+    assert saved["precision"] == "fp32" and saved["prior_frames"] == "all" and saved["prior_size"] == [112, 336]
     assert saved["slam"]["keyframe_flow"] == 3 and saved["slam"]["run_global_ba"] is False
     again = tmp_path / "again"
     assert main(["run", "--config", str(first / "config.yaml"), "--out", str(again)]) == 0
@@ -89,10 +90,11 @@ def test_the_run_precision_reaches_the_network_prior(tmp_path, monkeypatch):
 
     monkeypatch.setattr(pipeline, "make_prior", make_prior)
     seq = frames(Street(1), drive(3), camera=SMALL)
-    options = pipeline.PipelineOptions(prior="tiny-synth", precision="fp32", map=False, progress=False,
-                                       slam=SlamConfig(height=96, run_global_ba=False))
+    options = pipeline.PipelineOptions(prior="tiny-synth", precision="fp32", prior_size=(308, 532), map=False,
+                                       progress=False, slam=SlamConfig(height=96, run_global_ba=False))
     pipeline.run_pipeline(seq, options, tmp_path / "run")
     assert asked["name"] == "tiny-synth" and asked["precision"] == "fp32" and asked["device"] == "cpu"
+    assert asked["input_size"] == (308, 532)
 
 
 def test_run_config_of_an_older_version_replays(tmp_path, capsys):

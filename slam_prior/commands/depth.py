@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from slam_prior.camera import Pinhole
+from slam_prior.commands.prior_args import add_prior_size_argument
 from slam_prior.datasets.intrinsics import resolve_image_intrinsics
 from slam_prior.errors import SlamPriorError
 from slam_prior.io.atomic import atomic_write, atomic_write_text
@@ -39,6 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                       "preview images and a coloured point cloud in metres (.ply); default: "
                                       "print measurements only")
     parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, mps")
+    add_prior_size_argument(parser)
 
 
 def depth_preview(depth: np.ndarray) -> np.ndarray:
@@ -81,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     measurements = [parse_pixel_pair(m) for m in args.measure]
     from slam_prior.prior import DepthPrior
 
-    prior = DepthPrior.load(args.prior, device=args.device)
+    prior = DepthPrior.load(args.prior, device=args.device, input_size=args.prior_size)
     out = Path(args.out) if args.out else None
     summary = []
     for path in Progress(args.images, desc="depth", unit="image", enabled=len(args.images) > 1):

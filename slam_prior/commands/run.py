@@ -12,6 +12,7 @@ from slam_prior.commands.dataset_args import (
     ground_truth_line,
     open_dataset_from_args,
 )
+from slam_prior.commands.prior_args import add_prior_size_argument
 from slam_prior.errors import SlamPriorError
 
 HELP = "run the metric-prior SLAM pipeline on an image sequence or video"
@@ -22,7 +23,7 @@ RUN_OPTIONS = {"prior": ("prior", "none"), "seed": ("seed", 0), "map": ("map", T
                "map_depth": ("map_depth", "prior"), "mesh_triangles": ("mesh_triangles", None),
                "prefetch": ("prefetch", True), "device": ("device", "cpu"),
                "precision": ("precision", "auto"), "prior_frames": ("prior_frames", "keyframes"),
-               "rolling_shutter": ("rolling_shutter", None)}
+               "rolling_shutter": ("rolling_shutter", None), "prior_size": ("prior_size", None)}
 # option -> SlamConfig field (None: keep the replayed or default config's value)
 SLAM_OPTIONS = {"keyframe_flow": "keyframe_flow", "flow_preset": "flow_preset", "prior_alpha": "prior_alpha",
                 "global_ba": "run_global_ba", "prior_confidence": "prior_confidence", "camera_height": "camera_height"}
@@ -63,6 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="frames the depth prior runs on: keyframes (default; the BA and the map use only "
                            "theirs) or all (ahead of the tracker, in batches; the live view then shows every "
                            "frame's depth)")
+    add_prior_size_argument(slam)
     slam.add_argument("--rolling-shutter", type=float, metavar="SECONDS",
                       help="row readout time of a rolling-shutter camera (first row to last): > 0 tracks twice, "
                            "the second time on frames corrected for the rotation rates of the first; 0 for a "
@@ -113,6 +115,8 @@ def resolve_options(args: argparse.Namespace):
     for name, (key, default) in RUN_OPTIONS.items():
         if getattr(args, name) is None:
             setattr(args, name, saved.get(key, default))
+    if args.prior_size is not None:  # a replayed run wrote a list
+        args.prior_size = tuple(args.prior_size)
     if Path(args.prior).is_file():  # a checkpoint: recorded so that a replay finds it from anywhere
         args.prior = str(Path(args.prior).resolve())
     where = f"--config {args.config}: slam"
@@ -143,13 +147,14 @@ def run(args: argparse.Namespace) -> int:
         raise SlamPriorError(f"--rolling-shutter must be ≥ 0 seconds, got {readout}")
     options = PipelineOptions(prior=args.prior, seed=args.seed, slam=config, map=args.map,
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device, precision=args.precision,
-                              prior_frames=args.prior_frames,
+                              prior_frames=args.prior_frames, prior_size=args.prior_size,
                               prefetch=args.prefetch, map_depth=args.map_depth,
                               mesh_triangles=args.mesh_triangles, rolling_shutter=readout)
     result = run_pipeline(dataset, options, args.out,
                           extra_settings={"dataset": dataset_settings(args), "prefetch": options.prefetch,
                                           "device": options.device,
-                                          "precision": options.precision, "prior_frames": options.prior_frames})
+                                          "precision": options.precision, "prior_frames": options.prior_frames,
+                                          "prior_size": None if args.prior_size is None else list(args.prior_size)})
     summary = result.summary
     print(f"{len(summary.trajectory)} frames, {len(summary.result.keyframe_indices)} keyframes, "
           f"tracking {summary.tracking_fps:.1f} frames/s (depth prior excluded), "

@@ -7,10 +7,18 @@ our own, sized to run in real time on a CPU. All widths are channels; the input 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
+from numbers import Integral
 
 from slam_prior.errors import SlamPriorError
 
 DEPTH_STATES = ("linear", "log")
+
+
+def check_input_size(size, where: str) -> tuple[int, int]:
+    """(H, W) of a network input, pixels: positive multiples of 28 (twice the 14 px ViT patch)."""
+    if len(size) != 2 or not all(isinstance(v, Integral) and v > 0 and v % 28 == 0 for v in size):
+        raise SlamPriorError(f"{where} {tuple(size)} must be a height and width in multiples of 28 (e.g. 308×532)")
+    return int(size[0]), int(size[1])
 
 
 @dataclass(frozen=True)
@@ -49,9 +57,7 @@ class ModelConfig:
             raise SlamPriorError(f"model config {self.name}: depth_state must be one of {DEPTH_STATES}")
         if self.embed_dim % self.num_heads:
             raise SlamPriorError(f"model config {self.name}: embed_dim {self.embed_dim} not divisible by heads")
-        h, w = self.input_size
-        if h % 28 or w % 28:
-            raise SlamPriorError(f"model config {self.name}: input_size {self.input_size} must be multiples of 28")
+        check_input_size(self.input_size, f"model config {self.name}: input_size")
         if self.feature_blocks is not None:
             if len(self.feature_blocks) != 4 or not all(1 <= b <= self.depth for b in self.feature_blocks):
                 raise SlamPriorError(f"model config {self.name}: feature_blocks must be 4 blocks in 1..{self.depth}")

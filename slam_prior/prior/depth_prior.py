@@ -18,6 +18,7 @@ from slam_prior.errors import SlamPriorError
 from slam_prior.prior import recipe
 from slam_prior.prior.canonical import canonical_to_metric_scale, image_scale
 from slam_prior.prior.checkpoint import load_checkpoint
+from slam_prior.prior.config import check_input_size
 from slam_prior.prior.device import autocast, resolve_device, uses_bf16
 from slam_prior.prior.model import DepthNormalNet
 from slam_prior.prior.official_weights import OFFICIAL, resolve_official
@@ -35,11 +36,12 @@ class DepthPrior:
 
     metadata needs 'cstm_mode' ('label', 'image' or 'none') and 'canonical_focal' (pixels), as in
     checkpoints. precision: 'auto' (bf16 autocast on CUDA and on CPUs with native bf16, else fp32),
-    'bf16' or 'fp32'.
+    'bf16' or 'fp32'. input_size: the network input (H, W) pixels, multiples of 28; None: the config's (the
+    size the model was trained and checked at; a smaller one is faster: eval/results/prior_sizes.md).
     """
 
     def __init__(self, model: DepthNormalNet, metadata: dict, device: str | torch.device = "cpu",
-                 batch_size: int = 4, precision: str = "auto") -> None:
+                 batch_size: int = 4, precision: str = "auto", input_size: tuple[int, int] | None = None) -> None:
         missing = [k for k in ("cstm_mode", "canonical_focal") if k not in metadata]
         if missing:
             raise SlamPriorError(f"DepthPrior: metadata lacks {missing}; pass the checkpoint's metadata")
@@ -50,6 +52,8 @@ class DepthPrior:
         self.batch_size = batch_size  # images per forward pass
         uses_bf16(self.device, precision)  # rejects an unknown precision here rather than at the first image
         self.precision = precision
+        self.input_size = check_input_size(model.config.input_size if input_size is None else input_size,
+                                           "depth prior input size")
         log.info("depth prior %s on %s (CSTM %s)", model.config.name, self.device, self.metadata["cstm_mode"])
 
     @property
@@ -58,26 +62,29 @@ class DepthPrior:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str | torch.device = "cpu",
-                        model: str | None = None, precision: str = "auto") -> DepthPrior:
+                        model: str | None = None, precision: str = "auto",
+                        input_size: tuple[int, int] | None = None) -> DepthPrior:
         """Load an official Metric3D v2 .pth or a checkpoint of ours; `model` names the size it must be."""
         device = resolve_device(device)
         network, metadata = load_checkpoint(path, expected=model)
-        return cls(network, metadata, device, precision=precision)
+        return cls(network, metadata, device, precision=precision, input_size=input_size)
 
     @classmethod
-    def from_pretrained(cls, name: str, device: str | torch.device = "cpu", precision: str = "auto") -> DepthPrior:
+    def from_pretrained(cls, name: str, device: str | torch.device = "cpu", precision: str = "auto",
+                        input_size: tuple[int, int] | None = None) -> DepthPrior:
         """A model by name: shipped with the package (`tiny-synth`) or an official Metric3D v2 checkpoint
         (`metric3d-vit-small|large|giant2`, found on disk or downloaded; see official_weights.py)."""
         if name in OFFICIAL:
             path, config = resolve_official(name)
-            return cls.from_checkpoint(path, device=device, model=config, precision=precision)
+            return cls.from_checkpoint(path, device=device, model=config, precision=precision, input_size=input_size)
         if name not in PRETRAINED:
             available = ", ".join(sorted(PRETRAINED) + sorted(OFFICIAL))
             raise SlamPriorError(
                 f"no depth prior named {name!r} (available: {available}); "
                 "use DepthPrior.from_checkpoint(path) for a file on disk"
             )
-        return cls.from_checkpoint(ASSETS / PRETRAINED[name], device=device, precision=precision)
+        return cls.from_checkpoint(ASSETS / PRETRAINED[name], device=device, precision=precision,
+                                   input_size=input_size)
 
     @classmethod
     def from_onnx(cls, path: str | Path, threads: int | None = None,
@@ -90,16 +97,18 @@ class DepthPrior:
         return cls(network, network.metadata, "cpu", precision="fp32")
 
     @classmethod
-    def load(cls, spec: str | Path, device: str | torch.device = "cpu", precision: str = "auto") -> DepthPrior:
-        """A checkpoint file (official Metric3D v2 .pth, ours, or an exported .onnx) or a model name."""
+    def load(cls, spec: str | Path, device: str | torch.device = "cpu", precision: str = "auto",
+             input_size: tuple[int, int] | None = None) -> DepthPrior:
+        """A checkpoint file (official Metric3D v2 .pth, ours, or an exported .onnx) or a model name, run at
+        `input_size` (H, W) or the size it was made for."""
         path = Path(spec)
         if path.suffix == ".onnx":
-            return cls.from_onnx(path)
+            return cls.from_onnx(path, input_size=input_size)
         if path.suffix in (".pth", ".pt", ".ckpt") or path.exists():
             if not path.is_file():
                 raise SlamPriorError(f"{path}: checkpoint file not found")
-            return cls.from_checkpoint(path, device=device, precision=precision)
-        return cls.from_pretrained(str(spec), device=device, precision=precision)
+            return cls.from_checkpoint(path, device=device, precision=precision, input_size=input_size)
+        return cls.from_pretrained(str(spec), device=device, precision=precision, input_size=input_size)
 
     # ------------------------------------------------------------------ inference
     def infer(self, rgb, intrinsics) -> DepthPrediction | list[DepthPrediction]:
@@ -125,12 +134,11 @@ class DepthPrior:
 
         outputs: 'depth' B×1×H_in×W_in canonical metres, 'confidence', 'normal' B×3, 'kappa' B×1.
         """
-        cfg = self.config
         mode, focal_c = self.metadata["cstm_mode"], float(self.metadata["canonical_focal"])
         tensors, layouts = [], []
         for image, cam in zip(images, cameras, strict=True):
-            scale = image_scale(mode, cam.fx, recipe.fit_scale(image.shape[:2], cfg.input_size), focal_c)
-            x, layout = recipe.prepare(image, scale, cfg.input_size)
+            scale = image_scale(mode, cam.fx, recipe.fit_scale(image.shape[:2], self.input_size), focal_c)
+            x, layout = recipe.prepare(image, scale, self.input_size)
             tensors.append(x)
             layouts.append(layout)
         batch = torch.stack(tensors).to(self.device).contiguous(memory_format=torch.channels_last)
