@@ -2,7 +2,9 @@
 frames it runs on, the ATE and the overall rate, side by side in one process, on the real sequences of
 ../shared/data/real (KITTI 06 / 01 heads and the TUM fr1/rpy head with `tiny-synth`; TUM also with its
 sensor depth) and the demo drive (tiny-synth, noisy-gt). `--vit-small` adds ViT-S (the official
-architecture, seeded random weights: its time, not its accuracy) on the KITTI 06 head, end to end.
+architecture, seeded random weights: its time, not its accuracy) on the KITTI 06 head, end to end, on every
+frame, on the keyframes, and on the keyframes at a quarter of the input pixels (`--prior-size 308x532`);
+`--vit-small-only` runs just those.
 
     .venv/bin/python eval/bench_prior_frames.py --results eval/results/prior_frames.md [--vit-small]
 """
@@ -31,7 +33,8 @@ CASES = (  # name, folder, loader options, prior
 
 
 def vit_small_rows(out: Path) -> str:
-    """ViT-S end to end on the KITTI 06 head, the prior on every frame and on the keyframes only."""
+    """ViT-S end to end on the KITTI 06 head: the prior on every frame, on the keyframes only, and on the keyframes
+    at 308×532."""
     import torch
 
     from slam_prior.prior import DepthPrior, build_model
@@ -39,15 +42,21 @@ def vit_small_rows(out: Path) -> str:
     from slam_prior.priors import NetworkPrior
 
     torch.manual_seed(0)
-    prior = NetworkPrior(DepthPrior(build_model("vit_small"), OFFICIAL_METADATA))
+    model = build_model("vit_small")
     frames = open_dataset(CASES[0][1], **CASES[0][2])
     lines = ["| ViT-S (random weights), KITTI 06 head | prior frames | seconds in the prior | tracking frames/s | "
-             "overall frames/s |", "| --- | ---: | ---: | ---: | ---: |"]
-    for which in ("all", "keyframes"):
-        summary = run_slam(frames, prior, out_dir=out / f"vit_small_{which}", progress=False, prior_frames=which)
+             "overall frames/s | speed-up |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    first = None
+    for which, size in (("all", None), ("keyframes", None), ("keyframes", (308, 532))):
+        prior = NetworkPrior(DepthPrior(model, OFFICIAL_METADATA, input_size=size))
+        label = f"--prior-frames {which}" + ("" if size is None else f" --prior-size {size[0]}x{size[1]}")
+        summary = run_slam(frames, prior, out_dir=out / f"vit_small_{which}_{size}", progress=False,
+                           prior_frames=which)
         speed = speed_summary(summary)
-        lines.append(f"| --prior-frames {which} | {speed['prior_frames']} | {speed['prior_seconds']:.1f} | "
-                     f"{speed['tracking_fps']:.1f} | {speed['overall_fps']:.2f} |")
+        first = first or speed["overall_fps"]
+        fps = speed["overall_fps"]
+        lines.append(f"| {label} | {speed['prior_frames']} | {speed['prior_seconds']:.1f} | "
+                     f"{speed['tracking_fps']:.1f} | {fps:.2f} | {fps / first:.1f}× |")
         print(lines[-1], flush=True)
     return "\n".join(lines)
 
@@ -57,13 +66,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("runs/bench_prior_frames"))
     parser.add_argument("--results", type=Path, default=Path("eval/results/prior_frames.md"))
     parser.add_argument("--vit-small", action="store_true", help="also time ViT-S end to end on KITTI 06")
+    parser.add_argument("--vit-small-only", action="store_true", help="only the ViT-S rows")
     args = parser.parse_args(argv)
     text = markdown_header("The depth prior on every frame or only on the keyframes",
                            script_command("eval/bench_prior_frames.py", argv))
     text += ("| sequence | prior | prior frames | frames | share | ATE m (all) | ATE m (keyframes) | ATE change | "
              "overall frames/s (all) | overall frames/s (keyframes) |\n"
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")
-    for name, folder, options, prior in CASES:
+    if args.vit_small_only:
+        text = markdown_header("ViT-S end to end with the prior on every frame, the keyframes, a smaller input",
+                               script_command("eval/bench_prior_frames.py", argv))
+    for name, folder, options, prior in () if args.vit_small_only else CASES:
         if not folder.is_dir():
             print(f"{folder} not found: {name} skipped", file=sys.stderr)
             continue
@@ -81,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{k['speed']['overall_fps']:.1f} |")
         text += line + "\n"
         print(line, flush=True)
-    if args.vit_small:
+    if args.vit_small or args.vit_small_only:
         text += "\n" + vit_small_rows(args.out) + "\n"
     atomic_write_text(args.results, text)
     print(f"wrote {args.results}")

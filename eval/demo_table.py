@@ -1,6 +1,7 @@
-"""The table `scripts/demo.sh` prints: its three runs of the demo drive side by side (monocular, the shipped
-`tiny-synth` prior, the ground-truth depth), read from their metrics.json. With `--results` it also writes
-the table with the machine it ran on, as eval/results/demo.md, which the README quotes.
+"""The table `scripts/demo.sh` prints: its four runs of the demo drive side by side (monocular, the shipped
+`tiny-synth` prior, tiny-synth with the camera height, the ground-truth depth), read from their metrics.json.
+With `--results` it also writes the table with the machine it ran on, as eval/results/demo.md, which the README
+quotes.
 
     .venv/bin/python eval/demo_table.py runs/demo [--results eval/results/demo.md]
 """
@@ -19,17 +20,19 @@ from slam_prior.io.atomic import atomic_write_text
 RUNS = {  # the name the table prints -> the run folder under the demo folder
     "monocular (Sim3-aligned)": "run_monocular",
     "tiny-synth prior (metric)": "run",
+    "tiny-synth + camera height": "run_camera_height",
     "ground-truth depth (metric)": "run_gt_depth",
 }
 NOTE = """The demo drive: `slam-prior synth --scene driving --frames 150 --seed 0` (synthetic, exact ground truth),
-tracked by `slam-prior run` three times (see `scripts/demo.sh`). frames/s is the whole run (tracking, depth prior,
+tracked by `slam-prior run` four times (see `scripts/demo.sh`; the camera height is the drive's, from its
+synthetic.json). frames/s is the whole run (tracking, depth prior,
 final BA) on the machine above; the metric rows are scored without alignment. t_rel moves under changes of
 rounding (threads, CPU kind, image noise): robustness.md gives the range.
 """
 
 
 def demo_table(demo_dir: str | Path) -> str:
-    """The terminal table of the demo's three runs under `demo_dir`."""
+    """The terminal table of the demo's four runs under `demo_dir`."""
     demo_dir = Path(demo_dir)
     metrics = {}
     for name, folder in RUNS.items():

@@ -2,8 +2,9 @@
 # Set up if needed, then run the whole pipeline on the built-in default: a synthetic driving sequence with
 # exact ground truth (rendered on first use into runs/demo/data), tracked with the shipped learned depth
 # prior `tiny-synth`, mapped into a TSDF and scored against the ground truth; beside it the same drive
-# tracked monocular (`--prior none`, Sim3-aligned before scoring) and with the ground-truth depth as the
-# prior (what a perfect prior gives), all three printed side by side.
+# tracked monocular (`--prior none`, Sim3-aligned before scoring), with tiny-synth and the camera's height
+# above the road (`--camera-height`, from the drive's synthetic.json), and with the ground-truth depth as
+# the prior (what a perfect prior gives), all four printed side by side.
 # Extra arguments go to the `tiny-synth` run of `slam-prior run`. The table comes from eval/demo_table.py
 # (`--results eval/results/demo.md` records it with the machine, as the README quotes it).
 set -euo pipefail
@@ -14,10 +15,15 @@ DATA=runs/demo/data
 OUT=runs/demo/run
 MONO=runs/demo/run_monocular
 GT=runs/demo/run_gt_depth
-if [ ! -f "$DATA/poses/00.txt" ]; then
+HEIGHT_RUN=runs/demo/run_camera_height
+SYNTH_JSON="$DATA/sequences/00/synthetic.json"
+if [ ! -f "$DATA/poses/00.txt" ] || ! grep -q '"truth"' "$SYNTH_JSON"; then  # older folders lack the truth
     "$SP" synth --scene driving --frames 150 --seed 0 --out "$DATA"
 fi
+HEIGHT=$(.venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["truth"]["camera_height"])' \
+    "$SYNTH_JSON")
 "$SP" run "$DATA/sequences/00" --prior none --no-map --out "$MONO"
+"$SP" run "$DATA/sequences/00" --prior tiny-synth --camera-height "$HEIGHT" --no-map --out "$HEIGHT_RUN"
 "$SP" run "$DATA/sequences/00" --prior gt --no-map --out "$GT"
 "$SP" run "$DATA/sequences/00" --prior tiny-synth --out "$OUT" --viewer "rerun:$OUT/view.rrd" "$@"
 .venv/bin/python eval/demo_table.py runs/demo

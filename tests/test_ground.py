@@ -11,6 +11,7 @@ from slam_scene import Street, drive, frames
 from slam_prior.camera import Pinhole, pixel_coordinates
 from slam_prior.errors import SlamPriorError
 from slam_prior.evaluation.trajectory import align
+from slam_prior.priors import ground_truth_prior
 from slam_prior.slam import SlamConfig, SlamSystem
 from slam_prior.slam.ground import (
     GroundOptions,
@@ -134,7 +135,7 @@ def test_the_ground_and_depth_priors_are_one_quadratic_in_the_ba():
 
 
 def test_camera_height_is_checked():
-    for bad in (0.0, -1.65, float("nan"), "1.65"):
+    for bad in (0.0, -1.65, float("nan"), float("inf"), 10.5, "1.65"):
         with pytest.raises(SlamPriorError, match="camera height"):
             SlamConfig(camera_height=bad)
 
@@ -149,6 +150,26 @@ def _run(camera_height):
     estimate = result.trajectory.relative_to_first()
     truth = Trajectory(estimate.timestamps, poses).relative_to_first()
     return align(truth, estimate, "sim3")[1].scale, result.stats
+
+
+def test_a_run_that_sees_no_road_warns_once_and_tracks_as_without_the_height(caplog):
+    from slam_scene import pose
+
+    poses = np.stack([pose(0.0, 0.8 * k, pitch=0.6) for k in range(14)])  # looking up: walls, no road
+    frame_list = frames(Street(seed=5), poses)
+
+    def run(camera_height):
+        system = SlamSystem(SlamConfig(camera_height=camera_height, run_global_ba=False))
+        for frame in frame_list:
+            system.track(frame, ground_truth_prior(frame))
+        return system.terminate()
+
+    caplog.set_level("WARNING", logger="slam_prior.slam.system")
+    with_height = run(1.5)
+    warnings = [r.getMessage() for r in caplog.records if "road plane was found in only" in r.getMessage()]
+    assert len(warnings) == 1 and "0 of" in warnings[0]
+    assert with_height.stats["ground"]["keyframes_with_ground"] == 0
+    np.testing.assert_array_equal(with_height.trajectory.poses, run(None).trajectory.poses)
 
 
 def test_the_camera_height_makes_a_monocular_run_metric():

@@ -138,3 +138,22 @@ def test_synth_command_writes_a_kitti_sequence(tmp_path, capsys):
     assert json.loads((folder / "synthetic.json").read_text())["fx"] == 40.0
     assert main(["synth", "--frames", "0", "--out", str(tmp_path / "x")]) == 2
     assert "at least one frame" in capsys.readouterr().err
+
+
+def test_synthetic_json_records_the_drive_s_camera_height_and_accepts_folders_written_before(tmp_path):
+    from slam_prior.synthetic.driving import CAMERA_HEIGHT
+
+    sequence = make_sequence("driving", frames=1, seed=2, width=64, height=32)
+    folder = write_kitti_layout(sequence, tmp_path, progress=False)
+    written = json.loads((folder / "synthetic.json").read_text())
+    height = written["truth"]["camera_height"]
+    assert CAMERA_HEIGHT[0] <= height <= CAMERA_HEIGHT[1]
+    assert height == pytest.approx(sequence.trajectory.poses[0, 2, 3], abs=1e-6)  # the road is z = 0, z up
+    assert {k: v for k, v in written.items() if k != "truth"} == sequence.config
+    older = dict(sequence.config)  # a folder written before the truth was recorded: taken, and completed
+    (folder / "synthetic.json").write_text(json.dumps(older))
+    write_kitti_layout(sequence, tmp_path, progress=False)
+    assert json.loads((folder / "synthetic.json").read_text()) == written
+    other = make_sequence("driving", frames=1, seed=3, width=64, height=32)
+    with pytest.raises(SlamPriorError, match="different synthetic sequence"):
+        write_kitti_layout(other, tmp_path, progress=False)

@@ -35,6 +35,8 @@ from slam_prior.types import DepthPrediction, Frame, Trajectory
 
 logger = logging.getLogger(__name__)
 
+MAX_CAMERA_HEIGHT = 10.0  # m: above it no road is seen well enough to measure it (and a typo is likelier)
+GROUND_WARNING_SHARE = 0.5  # with a camera height, fewer keyframes than this with a road plane are warned about
 FLOW_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
                 "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
 
@@ -84,9 +86,9 @@ class SlamConfig:
         if self.lost_after < 1:
             raise SlamPriorError(f"lost_after {self.lost_after}: at least 1 unmatched frame must end a segment")
         height = self.camera_height
-        if height is not None and not (isinstance(height, int | float) and np.isfinite(height) and height > 0):
+        if height is not None and not (isinstance(height, int | float) and 0 < height <= MAX_CAMERA_HEIGHT):
             raise SlamPriorError(f"camera height {height!r}: give the optical centre's height above the ground "
-                                 "in metres (KITTI: 1.65)")
+                                 f"in metres, above 0 and at most {MAX_CAMERA_HEIGHT:g} (KITTI: 1.65)")
 
 
 class KeyframeDepths(Sequence):
@@ -495,6 +497,11 @@ class SlamSystem:
                         self.config.ba)
         if self.ground is not None:
             self.stats["ground"] = self._ground_summary()
+            if self.stats["ground"]["share"] < GROUND_WARNING_SHARE:
+                logger.warning("camera height %g m: a road plane was found in only %d of %d keyframes, so the height "
+                               "constrained little of the run (no road in view: indoor, aerial or the road hidden?)",
+                               self.config.camera_height, self.stats["ground"]["keyframes_with_ground"],
+                               self.buffer.count)
         self.stats["terminate_seconds"] = time.perf_counter() - start
         self.stats["keyframe_seconds"] = self.frontend.seconds
         self.stats["keyframe_cpu_seconds"] = self.frontend.cpu_seconds

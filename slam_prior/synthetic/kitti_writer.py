@@ -7,7 +7,7 @@
     OUT/sequences/00/calib.txt            P0..P3 = [K | 0] (one camera), Tr = identity
     OUT/sequences/00/times.txt            seconds
     OUT/sequences/00/mesh.ply             ground-truth mesh in the first camera's frame (as the poses)
-    OUT/sequences/00/synthetic.json       the make_sequence arguments
+    OUT/sequences/00/synthetic.json       the make_sequence arguments; under "truth" the camera height of a drive
     OUT/poses/00.txt                      KITTI poses, camera-to-first-camera
 
 Every file is written atomically; a frame's RGB image is written last, so an interrupted run
@@ -44,13 +44,20 @@ def format_calib(sequence: SyntheticSequence) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _check_metadata(path: Path, config: dict) -> None:
-    text = json.dumps(config, indent=2, sort_keys=True) + "\n"
-    if path.is_file() and path.read_text() != text:
-        raise SlamPriorError(
-            f"{path}: this folder holds a different synthetic sequence; choose another output folder or delete it"
-        )
-    atomic_write_text(path, text)
+def _check_metadata(path: Path, sequence: SyntheticSequence) -> None:
+    """Write the sequence's arguments and, under "truth", what they made that a run can be checked against (the
+    camera height of a drive, m); refuse a folder that holds another sequence (files of older versions have
+    no "truth")."""
+    if path.is_file():
+        try:
+            written = json.loads(path.read_text())
+        except (OSError, ValueError):
+            written = None
+        if not isinstance(written, dict) or {k: v for k, v in written.items() if k != "truth"} != sequence.config:
+            raise SlamPriorError(f"{path}: this folder holds a different synthetic sequence; choose another output "
+                                 "folder or delete it")
+    truth = {} if sequence.camera_height is None else {"camera_height": round(sequence.camera_height, 6)}
+    atomic_write_text(path, json.dumps({**sequence.config, "truth": truth}, indent=2, sort_keys=True) + "\n")
 
 
 def write_kitti_layout(sequence: SyntheticSequence, out_root: str | Path, sequence_id: str = "00",
@@ -61,7 +68,7 @@ def write_kitti_layout(sequence: SyntheticSequence, out_root: str | Path, sequen
         raise SlamPriorError(f"{out_root}: exists and is not a folder; choose an output folder")
     folder = out_root / "sequences" / sequence_id
     folder.mkdir(parents=True, exist_ok=True)
-    _check_metadata(folder / "synthetic.json", sequence.config)
+    _check_metadata(folder / "synthetic.json", sequence)
     atomic_write_text(folder / "calib.txt", format_calib(sequence))
     atomic_write_text(folder / "times.txt", "".join(f"{t:.6e}\n" for t in sequence.trajectory.timestamps))
     relative = sequence.trajectory.relative_to_first()

@@ -35,8 +35,9 @@ class SyntheticSequence(Sequence):
     """Frames of one synthetic sequence, rendered on access. `len(seq)`, `seq[i] -> Frame`."""
 
     def __init__(self, scene: str, renderer: Renderer, intrinsics: Pinhole, trajectory: Trajectory,
-                 config: dict):
+                 config: dict, camera_height: float | None = None):
         self.scene = scene
+        self.camera_height = camera_height  # m, the optical centre above the road (driving); None indoors
         self.intrinsics = intrinsics
         self.trajectory = trajectory
         self.class_names = dict(CLASS_NAMES)
@@ -158,9 +159,11 @@ def make_sequence(scene: str = "driving", frames: int = 100, seed: int = 0, widt
         loop_length = float(speeds.sum() / fps)  # the drive closes the loop when it is long enough
         builder, textures, loop, street = driving.build_driving_scene(stream(_LAYOUT), loop_length)
         poses = driving.drive(motion, loop, street, speeds, fps)
+        camera_height = float(poses[0, 2, 3])  # the road is the plane z = 0 and the camera keeps its height
     else:
         builder, textures, room = indoor.build_indoor_scene(stream(_LAYOUT))
         poses = indoor.walk(stream(_TRAJECTORY), room, frames, fps, speed)
+        camera_height = None  # a hand-held camera: its height changes
     lighting = _lighting(stream(_APPEARANCE), scene, options.get("noise_sigma", DEFAULT_NOISE_SIGMA),
                          options.get("fog_density"), options.get("shadows", False))
     renderer = Renderer(builder.build(), textures.atlas(), lighting, threads=int(options.get("threads", 0)))
@@ -168,6 +171,6 @@ def make_sequence(scene: str = "driving", frames: int = 100, seed: int = 0, widt
     config = {"scene": scene, "frames": int(frames), "seed": int(seed), "width": int(width), "height": int(height),
               "fx": fx, "fps": fps, **{k: (list(v) if isinstance(v, tuple) else v) for k, v in options.items()
                                        if k != "threads"}}
-    sequence = SyntheticSequence(scene, renderer, intrinsics, trajectory, config)
+    sequence = SyntheticSequence(scene, renderer, intrinsics, trajectory, config, camera_height)
     log.debug("%s", sequence.describe())
     return sequence
