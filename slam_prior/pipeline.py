@@ -163,6 +163,8 @@ def run_slam(
                     viz.log_keyframe_depth(frame.index, prediction.depth, frame.rgb, frame.intrinsics, pose)
                 viz.log_frame(frame, prediction)
                 viz.log_pose(frame, pose, is_keyframe)
+                for index, road in system.take_new_road():
+                    viz.log_ground(index, road)
                 bar.update(1)
                 bar.set_postfix_str(f"track {system.stats['frames'] / max(system.stats['track_seconds'], 1e-9):.1f} "
                                     "frames/s")

@@ -144,11 +144,15 @@ def _run(camera_height):
     poses = drive(40)
     frame_list = frames(Street(seed=3), poses)
     system = SlamSystem(SlamConfig(camera_height=camera_height))
+    roads = []
     for frame in frame_list:
         system.track(frame)
+        roads += system.take_new_road()  # what the live view shows
+    assert system.take_new_road() == []
     result = system.terminate()
     estimate = result.trajectory.relative_to_first()
     truth = Trajectory(estimate.timestamps, poses).relative_to_first()
+    result.stats["roads"] = roads
     return align(truth, estimate, "sim3")[1].scale, result.stats
 
 
@@ -182,6 +186,11 @@ def test_the_camera_height_makes_a_monocular_run_metric():
     ground = stats["ground"]
     assert ground["share"] > 0.5
     assert ground["median_height"] == pytest.approx(1.5, rel=0.02)
+    roads = stats["roads"]  # the road pixels of every accepted plane, once, each below the horizon
+    assert len(roads) == stats["ground_planes"] == ground["keyframes_with_ground"]
+    assert [index for index, _ in roads] == sorted(int(k) for k in ground["heights"])
+    for _, road in roads:
+        assert road.any() and not road[: road.shape[0] // 2].any()
 
 
 def test_the_ground_height_plot(tmp_path):

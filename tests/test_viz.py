@@ -61,6 +61,10 @@ def test_rerun_logger_maps_poses_cameras_and_points():
     positions = arrow_values(points.positions)
     assert len(positions) == 8 * 6 - 1  # every 4th pixel, one invalid
     np.testing.assert_allclose(positions[:, 2], 5.0)  # z = 2 m in front, camera at z = 3
+    road = np.zeros((3, 4), bool)
+    road[2:] = True
+    viz.log_ground(7, road)
+    assert isinstance(spy.logged["ground/road"], rr.SegmentationImage)
     viz.log_trajectory("estimate", Trajectory(np.arange(3.0), np.tile(np.eye(4), (3, 1, 1))))
     assert "world/trajectory/estimate" in spy.logged
     viz.log_mesh(o3d.geometry.TriangleMesh.create_box())

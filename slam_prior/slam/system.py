@@ -189,6 +189,7 @@ class SlamSystem:
         self._unmatched = 0  # consecutive unmatched frames
         self._no_velocity: set[int] = set()  # keyframes placed by relocalisation
         self._prior_wait = [0.0, 0.0]  # wall and CPU seconds of on-demand predictions in this track()
+        self._new_road: list[tuple[int, np.ndarray]] = []  # (frame index, road pixels) not yet taken
         self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
                       "unmatched_frames": 0, "relocalised": 0, "waited_for_parallax": 0,
                       "started_without_parallax": 0, "ground_planes": 0, "ground_rejected": 0,
@@ -328,6 +329,7 @@ class SlamSystem:
                 b.prior[a] *= correction
                 b.alpha[a] /= correction ** 2
             b.ground[a], b.ground_alpha[a] = ground, alpha
+            self._new_road.append((b.frame_index[a], (alpha > 0).numpy()))
             self.stats["ground_planes"] += 1
         self.stats["ground_seconds"] += time.perf_counter() - began
 
@@ -476,6 +478,12 @@ class SlamSystem:
                 return motion.pose
         b.disps[last] = torch.from_numpy(fit.inverse_depth)
         return lie.from_matrix(torch.from_numpy(fit.pose) @ lie.matrix(b.poses[last]))
+
+    def take_new_road(self) -> list[tuple[int, np.ndarray]]:
+        """For a live view: (frame index, (h, w) bool road pixels at the BA resolution) of each keyframe whose
+        road plane was accepted since the last call."""
+        new, self._new_road = self._new_road, []
+        return new
 
     def live_pose(self) -> tuple[np.ndarray, bool]:
         """For a live view: T_wc of the keyframe the last tracked frame is anchored to (its final pose

@@ -20,6 +20,10 @@ class Visualizer:
                            T_wc: np.ndarray) -> None:
         """A BA-refined keyframe depth map (z-depth metres) at its pose."""
 
+    def log_ground(self, index: int, road: np.ndarray) -> None:
+        """The pixels of keyframe `index` (frame index) an accepted road plane took as road (`--camera-height`):
+        (h, w) bool at the BA resolution, logged when the next keyframe has confirmed the plane."""
+
     def log_trajectory(self, name: str, trajectory: Trajectory) -> None:
         """A whole trajectory, e.g. 'estimate' or 'ground_truth'."""
 

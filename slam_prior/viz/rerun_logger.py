@@ -1,6 +1,7 @@
-"""Live view in rerun: camera with image / prior depth / normals, keyframe point clouds, trajectories
-and the TSDF mesh. Entity tree: world/camera (pose, pinhole, images), world/keyframes/<i>,
-world/trajectory/<name>, world/map. World frame as the SLAM's; camera frame OpenCV (RDF)."""
+"""Live view in rerun: camera with image / prior depth / normals, keyframe point clouds, trajectories,
+the road pixels of the camera height's planes and the TSDF mesh. Entity tree: world/camera (pose, pinhole,
+images), world/keyframes/<i>, world/trajectory/<name>, world/map, ground/road (the last keyframe's road).
+World frame as the SLAM's; camera frame OpenCV (RDF)."""
 
 from __future__ import annotations
 
@@ -49,6 +50,8 @@ class RerunVisualizer(Visualizer):
                 recording.spawn()
         self.stream = recording
         self.stream.log("world", rr.ViewCoordinates.RDF, static=True)
+        self.stream.log("ground", rr.AnnotationContext([(0, "not road", (0, 0, 0)), (1, "road", (255, 0, 255))]),
+                        static=True)
 
     def _time(self, frame: Frame) -> None:
         self.stream.set_time("frame", sequence=int(frame.index))
@@ -84,6 +87,10 @@ class RerunVisualizer(Visualizer):
         points_w = points_c[valid] @ T_wc[:3, :3].T + T_wc[:3, 3]
         colors = None if rgb is None else rgb[::s, ::s].reshape(-1, 3)[valid]
         self.stream.log(f"world/keyframes/{index}", self._rr.Points3D(points_w, colors=colors, radii=0.02))
+
+    def log_ground(self, index: int, road: np.ndarray) -> None:
+        self.stream.log("ground/road", self._rr.SegmentationImage(np.asarray(road, dtype=np.uint8)))
+        self.stream.log("ground/keyframe", self._rr.Scalars(float(index)))
 
     def log_trajectory(self, name: str, trajectory: Trajectory) -> None:
         self.stream.log(f"world/trajectory/{name}", self._rr.LineStrips3D([trajectory.positions]), static=True)
