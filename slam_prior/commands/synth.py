@@ -19,6 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, default=None, help="frame rate (default 10 driving, 30 indoor)")
     parser.add_argument("--noise", type=float, default=None, help="sensor noise sigma in 8-bit levels (default 1)")
     parser.add_argument("--shadows", action="store_true", help="cast sun shadows (driving only; slower)")
+    parser.add_argument("--laps", type=int, default=None,
+                        help="driving: go round the loop this many times (its length is the path / LAPS), so "
+                             "places are revisited mid-run, as on KITTI 00 (default 1)")
     parser.add_argument("--sequence-id", default="00", help="KITTI sequence name under OUT/sequences (default 00)")
     parser.add_argument("--clips", type=int, default=None,
                         help="write N training clips (npz shards with varied cameras) instead of one sequence")
@@ -38,6 +41,8 @@ def run(args: argparse.Namespace) -> int:
     options = {} if args.noise is None else {"noise_sigma": args.noise}
     if args.shadows:
         options["shadows"] = True
+    if args.laps is not None:
+        options["laps"] = args.laps
     sequence = make_sequence(args.scene, frames=args.frames, seed=args.seed, width=args.width, height=args.height,
                              fx=args.fx, fps=args.fps, **options)
     print(sequence.describe())

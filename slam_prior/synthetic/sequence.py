@@ -26,7 +26,7 @@ SCENES = ("driving", "indoor")
 DEFAULT_FPS = {"driving": 10.0, "indoor": 30.0}
 DEFAULT_FOCAL_PER_WIDTH = {"driving": 0.58, "indoor": 0.8}  # KITTI-like and NYU-like fields of view
 DEFAULT_SPEED = {"driving": (5.0, 15.0), "indoor": (0.3, 1.0)}  # m/s
-OPTIONS = ("noise_sigma", "fog_density", "shadows", "speed", "threads")
+OPTIONS = ("noise_sigma", "fog_density", "shadows", "speed", "threads", "laps")
 DEFAULT_NOISE_SIGMA = 1.0  # 8-bit grey levels
 _LAYOUT, _TRAJECTORY, _APPEARANCE = 0, 1, 2  # generator streams of one seed
 
@@ -110,6 +110,10 @@ def _check_arguments(scene, frames, width, height, fx, fps, options) -> None:
     if options.get("shadows") and scene != "driving":
         raise SlamPriorError("synthetic sequence: shadows are for outdoor scenes (a closed room shades itself); "
                              "drop --shadows (shadows=True) for indoor scenes")
+    laps = options.get("laps", 1)
+    if not (isinstance(laps, int | np.integer) and laps >= 1) or (laps > 1 and scene != "driving"):
+        raise SlamPriorError(f"synthetic sequence: laps={laps!r} must be a whole number ≥ 1 (driving only: the "
+                             "drive goes round its loop that many times)")
     speed = options.get("speed")
     if speed is not None and not (len(speed) == 2 and 0 < speed[0] <= speed[1]):
         raise SlamPriorError(f"synthetic sequence: speed={speed!r} must be (low, high) m/s with 0 < low ≤ high")
@@ -142,7 +146,9 @@ def make_sequence(scene: str = "driving", frames: int = 100, seed: int = 0, widt
     fx (pixels, fy = fx) defaults to a KITTI-like (driving) or NYU-like (indoor) field of view; the
     principal point is the image centre. Options: noise_sigma (8-bit levels, default 1),
     fog_density (1/m; default drawn from the seed), shadows (driving only: sun shadows, default False, slower),
-    speed ((low, high) m/s), threads (raycasting, 0 = all cores).
+    speed ((low, high) m/s), threads (raycasting, 0 = all cores), laps (driving: the loop is 1/laps of the path,
+    so the drive goes round it `laps` times and revisits every place; default 1, one loop closing at the end when
+    the drive is long enough).
     """
     _check_arguments(scene, frames, width, height, fx, fps, options)
     fps = float(fps if fps is not None else DEFAULT_FPS[scene])
@@ -156,7 +162,7 @@ def make_sequence(scene: str = "driving", frames: int = 100, seed: int = 0, widt
     if scene == "driving":
         motion = stream(_TRAJECTORY)
         speeds = driving.speed_profile(motion, frames, fps, speed)
-        loop_length = float(speeds.sum() / fps)  # the drive closes the loop when it is long enough
+        loop_length = float(speeds.sum() / fps) / int(options.get("laps", 1))  # closed when long enough
         builder, textures, loop, street = driving.build_driving_scene(stream(_LAYOUT), loop_length)
         poses = driving.drive(motion, loop, street, speeds, fps)
         camera_height = float(poses[0, 2, 3])  # the road is the plane z = 0 and the camera keeps its height
