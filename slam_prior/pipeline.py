@@ -297,6 +297,28 @@ def evaluate_run(summary: RunSummary, alignment: str, written: WrittenMap | None
     return metrics
 
 
+TRUE_LOOP_M, TRUE_LOOP_DEG = 5.0, 30.0  # a loop whose two frames are truly this close is a true one
+
+
+def loop_metrics(summary: RunSummary) -> dict:
+    """The run's loops (slam/loops.py) and, where the ground truth has both frames of a loop, its precision: the
+    share of those loops whose frames are truly within TRUE_LOOP_M metres and TRUE_LOOP_DEG degrees."""
+    loops = dict(summary.result.stats["loops"])
+    gt = summary.ground_truth
+    at = {int(p): n for n, p in enumerate(summary.gt_frames)} if gt is not None else {}
+    true = checked = 0
+    for a, b in loops["pairs"]:
+        pa, pb = at.get(summary.positions[a]), at.get(summary.positions[b])
+        if pa is None or pb is None:
+            continue
+        D = np.linalg.inv(gt.poses[pa]) @ gt.poses[pb]
+        angle = np.degrees(np.arccos(np.clip((np.trace(D[:3, :3]) - 1) / 2, -1.0, 1.0)))
+        checked += 1
+        true += bool(np.linalg.norm(D[:3, 3]) < TRUE_LOOP_M and angle < TRUE_LOOP_DEG)
+    loops["precision"] = true / checked if checked else None
+    return loops
+
+
 def keyframe_views(summary: RunSummary, depth_max: float) -> Views | None:
     """The true poses of the keyframes that have ground truth (in the ground truth's frame), as the views
     that define which part of the true surface the run saw; None when no keyframe has ground truth."""
@@ -439,6 +461,8 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
                                    written=written,
                                    gt_mesh_path=getattr(frames, "gt_mesh_path", None), plot_dir=out / "plots")
             metrics["speed"] = speed_summary(summary)
+            if "loops" in summary.result.stats:
+                metrics["loops"] = loop_metrics(summary)
             if "ground" in summary.result.stats:
                 metrics["ground"] = summary.result.stats["ground"]
                 if metrics["ground"]["heights"]:

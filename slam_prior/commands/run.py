@@ -26,7 +26,8 @@ RUN_OPTIONS = {"prior": ("prior", "none"), "seed": ("seed", 0), "map": ("map", T
                "rolling_shutter": ("rolling_shutter", None), "prior_size": ("prior_size", None)}
 # option -> SlamConfig field (None: keep the replayed or default config's value)
 SLAM_OPTIONS = {"keyframe_flow": "keyframe_flow", "flow_preset": "flow_preset", "prior_alpha": "prior_alpha",
-                "global_ba": "run_global_ba", "prior_confidence": "prior_confidence", "camera_height": "camera_height"}
+                "global_ba": "run_global_ba", "prior_confidence": "prior_confidence", "camera_height": "camera_height",
+                "loop_closure": "close_loops"}
 ON_OFF = argparse.BooleanOptionalAction
 
 
@@ -53,6 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     slam.add_argument("--prior-confidence", action=ON_OFF,
                       help="weight the depth prior by the network's confidence (default) or alike everywhere")
     slam.add_argument("--global-ba", action=ON_OFF, help="run the final global bundle adjustment (default on)")
+    slam.add_argument("--loop-closure", action=ON_OFF,
+                      help="close loops while tracking when the camera comes back to a place (default on; runs with "
+                           "a metric scale only: a depth prior or --camera-height)")
     slam.add_argument("--prefetch", action=ON_OFF,
                       help="predict the next frames' depth in a thread while the current one is tracked (default "
                            "on), or in the tracking thread (a network predicts 4 frames per pass either way)")

@@ -102,6 +102,18 @@ class FactorGraph:
         self.active = Edges.concat([self.active, *parts])
         self._pairs.update(pairs)
 
+    def add_retired(self, pairs: list[tuple[int, int]]) -> None:
+        """Add directed edges between keyframes far apart in time (a loop) straight to the retired edges, matched
+        under the current estimate: the window BA, which holds the old end fixed, leaves them to the global BA."""
+        pairs = [(i, j) for i, j in dict.fromkeys(pairs) if i != j and not self.has_edge(i, j)]
+        if not pairs:
+            return
+        ii = torch.tensor([p[0] for p in pairs])
+        jj = torch.tensor([p[1] for p in pairs])
+        bound = max([int(torch.minimum(ii, jj).max()) + 1] + [b for b, _ in self._retired[-1:]])
+        self._retired.append((bound, Edges(ii, jj, *self.correspondences(ii, jj))))
+        self._pairs.update(pairs)
+
     def correspondences(self, ii: torch.Tensor, jj: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Match each edge, seeded with the coordinates induced by the current estimate; an edge whose
         reverse is in the same call is matched together with it."""

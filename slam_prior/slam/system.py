@@ -28,6 +28,7 @@ from slam_prior.slam.frontend import Frontend, FrontendOptions
 from slam_prior.slam.graph import FactorGraph
 from slam_prior.slam.ground import GroundOptions, GroundTracker
 from slam_prior.slam.keyframes import KeyframeBuffer
+from slam_prior.slam.loops import LoopCloser, LoopOptions
 from slam_prior.slam.motion_filter import Motion, MotionFilter, chained_seed
 from slam_prior.slam.se3_library import se3_library
 from slam_prior.slam.two_view import TwoViewOptions, fit_two_view
@@ -61,6 +62,8 @@ class SlamConfig:
     camera_height: float | None = None  # m, the optical centre above the road it drives on: road planes then
     # hold the BA to metric scale (slam/ground.py); None: no ground constraint
     ground: GroundOptions = field(default_factory=GroundOptions)
+    close_loops: bool = True  # loop closure while tracking (slam/loops.py; runs with a metric scale only)
+    loops: LoopOptions = field(default_factory=LoopOptions)
     run_global_ba: bool = True  # global BA at terminate()
     refine_filled: bool = True  # motion-only refinement of non-keyframe poses
     lie_library: str = "pypose"  # or "lietorch" (princeton-vl lietorch, optional): see slam/se3_library.py
@@ -193,7 +196,7 @@ class SlamSystem:
         self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
                       "unmatched_frames": 0, "relocalised": 0, "waited_for_parallax": 0,
                       "started_without_parallax": 0, "ground_planes": 0, "ground_rejected": 0,
-                      "ground_seconds": 0.0, "track_seconds": 0.0,
+                      "ground_seconds": 0.0, "loop_seconds": 0.0, "track_seconds": 0.0,
                       "track_cpu_seconds": 0.0}
 
     # ------------------------------------------------------------------ set-up
@@ -208,6 +211,7 @@ class SlamSystem:
         self.graph = FactorGraph(self.buffer, self.source, self.intrinsics)
         self.frontend = Frontend(self.graph, c.frontend, c.ba)
         self.motion = MotionFilter(self.source, self.intrinsics, c.ba)
+        self.loop_closer = LoopCloser(self.graph, c.loops, c.ba) if c.close_loops else None
         self.ground = None if c.camera_height is None else GroundTracker(c.camera_height, c.ground, self.camera,
                                                                            self.ba_camera, self.source)
 
@@ -401,6 +405,10 @@ class SlamSystem:
                 k = self._add_keyframe(frame, rgb, features, pose, prediction)
                 self.frontend.add_keyframe(k)
                 self._ground_prior(k)
+                if self.loop_closer is not None:
+                    began = time.perf_counter()
+                    self.loop_closer.check(k)
+                    self.stats["loop_seconds"] += time.perf_counter() - began
                 last, is_keyframe = k, True
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, is_keyframe))
 
@@ -503,6 +511,8 @@ class SlamSystem:
             global_ba(self.graph, self.config.global_ba, self.config.ba)
         poses_cw = fill(self.records, self.buffer, self.source, self.intrinsics, self.config.refine_filled, self.se3,
                         self.config.ba)
+        if self.loop_closer is not None:
+            self.stats["loops"] = self.loop_closer.summary()
         if self.ground is not None:
             self.stats["ground"] = self._ground_summary()
             if self.stats["ground"]["share"] < GROUND_WARNING_SHARE:

@@ -1,0 +1,186 @@
+"""Loop closure while tracking: when a new keyframe comes back to where an old one was, verify the pair and close
+the loop with a pose graph; the pair joins the factor graph, so the final dense BA makes the depths and the map
+agree across it.
+
+Candidates are geometric (the DROID-SLAM way, made reliable by a metric scale): keyframes at least `min_gap`
+keyframes back whose camera centres lie within `radius` metres and whose viewing directions within `max_angle`,
+closest first, kept if the current estimate makes their views overlap (`graph.frame_distance`). A candidate is
+accepted when the dense matches of the pair, both directions, give one relative pose: a motion-only fit on each
+keyframe's depth, the two fits agreeing, a share of the pixels consistent with them, and a correction of the
+current estimate no larger than the drift the path between them can have built up (a false match on the repeated
+facades of a street asks for a jump; a loop is worth less than a false loop costs).
+
+Only runs whose scale is metric (a depth prior or a camera height) close loops: a monocular run drifts in scale,
+which an SE3 pose graph cannot spread (Sim3 is not built).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from slam_prior.geometry import lie
+from slam_prior.geometry.projective import reproject
+from slam_prior.slam.ba import BAOptions
+from slam_prior.slam.graph import FactorGraph, frame_distance
+from slam_prior.slam.motion_filter import matched_pixels
+from slam_prior.slam.pose_graph import RelativePoses, optimise_pose_graph, relative_poses
+from slam_prior.slam.pose_only import refine_pose
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class LoopOptions:
+    min_gap: int = 30  # keyframes back at least (the proximity edges look back 16 / 24)
+    radius: float = 10.0  # m between camera centres
+    max_angle: float = 30.0  # degrees between viewing directions
+    candidates: int = 3  # closest candidates verified per keyframe
+    max_flow: float = 64.0  # frame distance (px at half the BA resolution) of a candidate under the estimate
+    min_inliers: float = 0.3  # share of a keyframe's pixels matched within `inlier_px` of the fitted pose
+    inlier_px: float = 1.5  # BA px
+    agreement_m: float = 0.3  # the two fits' relative translations differ by at most this (+ 5 % of its length)
+    agreement_deg: float = 2.0  # and their rotations by at most this
+    drift: float = 0.05  # the correction of the estimate is at most this share of the path between the two
+    drift_floor_m: float = 1.0  # (+ this) and at most `drift_deg` (+ 2°) per 100 m of that path
+    drift_deg: float = 3.0
+    cooldown: int = 5  # keyframes after an accepted loop before the next is looked for
+    odometry_sigma: tuple[float, float] = (0.05, 0.005)  # m, rad: of the keyframe-to-keyframe poses in the graph
+    loop_weight: float = 10.0  # information of a loop edge relative to an odometry edge
+
+
+@dataclass
+class Loop:
+    old: int  # buffer indices
+    new: int
+    relative: torch.Tensor  # (7,) measured G = T_new · T_old⁻¹
+
+
+def camera_centres(poses: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (N, 3) and viewing directions (N, 3, unit) of world-to-camera poses (N, 7)."""
+    M = lie.matrix(poses)
+    R, t = M[:, :3, :3], M[:, :3, 3]
+    centres = -(R.transpose(1, 2) @ t[..., None])[..., 0]
+    return centres.numpy(), R[:, 2, :].numpy()  # the optical axis in the world is Rᵀ·e_z, the third row of R
+
+
+class LoopCloser:
+    """Looks for a loop at each new keyframe and closes the ones it verifies."""
+
+    def __init__(self, graph: FactorGraph, options: LoopOptions, ba: BAOptions):
+        self.graph = graph
+        self.options = options
+        self.ba = ba
+        self.loops: list[Loop] = []
+        self.rejected = 0
+        self._quiet_until = -1
+
+    def check(self, k: int) -> bool:
+        """Look for a loop of keyframe k; close it and return True when one is accepted."""
+        o, b = self.options, self.graph.buffer
+        start = b.segment_start(k)
+        if k < self._quiet_until or k - start <= o.min_gap or not b.constrains_scale(start, k):
+            return False
+        for j in self._candidates(k, start):
+            loop = self._verify(j, k)
+            if loop is None:
+                self.rejected += 1
+                continue
+            self._close(loop, start)
+            self._quiet_until = k + o.cooldown
+            return True
+        return False
+
+    def _candidates(self, k: int, start: int) -> list[int]:
+        o, b = self.options, self.graph.buffer
+        old = np.arange(start, k - o.min_gap + 1)
+        centres, axes = camera_centres(b.poses[torch.from_numpy(np.append(old, k))])
+        distance = np.linalg.norm(centres[:-1] - centres[-1], axis=1)
+        angle = np.degrees(np.arccos(np.clip(axes[:-1] @ axes[-1], -1.0, 1.0)))
+        near = np.flatnonzero((distance < o.radius) & (angle < o.max_angle))
+        chosen = old[near[np.argsort(distance[near], kind="stable")]][: o.candidates]
+        if not len(chosen):
+            return []
+        flow = frame_distance(b, self.graph.intrinsics, [k] * len(chosen), chosen.tolist()).numpy()
+        return [int(j) for j, f in zip(chosen, flow, strict=True) if f < o.max_flow]
+
+    def _fit(self, a: int, c: int, target: torch.Tensor, weight: torch.Tensor) -> tuple[torch.Tensor, float]:
+        """Pose of keyframe c fitted to keyframe a's depth and its matches in c, and the share of a's pixels
+        matched within `inlier_px` of that pose."""
+        b, intr = self.graph.buffer, self.graph.intrinsics
+        target, weight = target.double(), weight.double()
+        pose = refine_pose(b.poses[a], b.disps[a], intr, b.poses[c], target, weight, iterations=8, robust=self.ba)
+        rep = reproject(torch.stack([b.poses[a], pose]), b.disps[a][None].expand(2, -1, -1), intr,
+                        torch.tensor([0]), torch.tensor([1]))
+        close = (rep.coords[0] - target).norm(dim=-1) < self.options.inlier_px
+        inliers = close & rep.valid[0] & torch.from_numpy(matched_pixels(weight.numpy()))
+        return pose, float(inliers.double().mean())
+
+    def _verify(self, j: int, k: int) -> Loop | None:
+        o, b = self.options, self.graph.buffer
+        targets, weights = self.graph.correspondences(torch.tensor([j, k]), torch.tensor([k, j]))
+        pose_k, share_jk = self._fit(j, k, targets[0], weights[0])
+        pose_j, share_kj = self._fit(k, j, targets[1], weights[1])
+        fitted = relative_poses(torch.stack([b.poses[j], pose_k]), torch.tensor([0]), torch.tensor([1]))[0]
+        reverse = relative_poses(torch.stack([pose_j, b.poses[k]]), torch.tensor([0]), torch.tensor([1]))[0]
+        current = relative_poses(b.poses, torch.tensor([j]), torch.tensor([k]))[0]
+        agree_m, agree_deg = _difference(fitted, reverse)
+        moved_m, moved_deg = _difference(fitted, current)
+        path = _path_length(b.poses[j : k + 1])
+        reasons = []
+        if min(share_jk, share_kj) < o.min_inliers:
+            reasons.append(f"inliers {100 * share_jk:.0f} / {100 * share_kj:.0f} %")
+        if agree_m > o.agreement_m + 0.05 * float(fitted[:3].norm()) or agree_deg > o.agreement_deg:
+            reasons.append(f"the two fits differ by {agree_m:.2f} m, {agree_deg:.1f}°")
+        if moved_m > o.drift_floor_m + o.drift * path or moved_deg > 2.0 + o.drift_deg * path / 100.0:
+            reasons.append(f"a correction of {moved_m:.2f} m, {moved_deg:.1f}° after {path:.0f} m")
+        frames = b.frame_index[j], b.frame_index[k]
+        if reasons:
+            logger.debug("loop candidate frames %d-%d rejected: %s", *frames, "; ".join(reasons))
+            return None
+        logger.info("loop closed: frame %d back at frame %d (%.0f m of path; corrected by %.2f m, %.1f°)",
+                    frames[1], frames[0], path, moved_m, moved_deg)
+        return Loop(j, k, fitted)
+
+    def _close(self, loop: Loop, start: int) -> None:
+        """Pose graph over the segment's keyframes up to the loop (those up to its old end held), then the pair's
+        edges in the factor graph, matched again under the corrected poses."""
+        o, b = self.options, self.graph.buffer
+        self.loops.append(loop)
+        idx = torch.arange(start, loop.new + 1)
+        poses = b.poses[idx]
+        ii = torch.cat([torch.arange(len(idx) - step) for step in (1, 2)])
+        jj = torch.cat([torch.arange(step, len(idx)) for step in (1, 2)])
+        loops = [x for x in self.loops if x.old >= start]
+        ii = torch.cat([ii, torch.tensor([x.old - start for x in loops])])
+        jj = torch.cat([jj, torch.tensor([x.new - start for x in loops])])
+        measured = torch.cat([relative_poses(poses, ii[: len(ii) - len(loops)], jj[: len(jj) - len(loops)]),
+                              torch.stack([x.relative for x in loops])])
+        sigma_t, sigma_r = o.odometry_sigma
+        odometry = torch.diag(torch.tensor([sigma_t ** -2] * 3 + [sigma_r ** -2] * 3, dtype=torch.float64))
+        information = odometry.expand(len(ii), 6, 6).clone()
+        information[len(ii) - len(loops):] *= o.loop_weight
+        fixed = idx <= loop.old
+        b.poses[idx] = optimise_pose_graph(poses, RelativePoses(ii, jj, measured, information), fixed)
+        self.graph.add_retired([(loop.old, loop.new), (loop.new, loop.old)])
+
+    def summary(self) -> dict:
+        b = self.graph.buffer
+        return {"accepted": len(self.loops), "rejected": self.rejected,
+                "pairs": [[b.frame_index[x.old], b.frame_index[x.new]] for x in self.loops]}
+
+
+def _difference(A: torch.Tensor, B: torch.Tensor) -> tuple[float, float]:
+    """Translation (pose units) and rotation (degrees) between two poses (7,)."""
+    M = lie.matrix(torch.stack([A, B]))
+    D = M[0] @ lie.invert_matrix(M[1:])[0]
+    cos = float(((torch.trace(D[:3, :3]) - 1) / 2).clamp(-1, 1))
+    return float(D[:3, 3].norm()), float(np.degrees(np.arccos(cos)))
+
+
+def _path_length(poses: torch.Tensor) -> float:
+    centres, _ = camera_centres(poses)
+    return float(np.linalg.norm(np.diff(centres, axis=0), axis=1).sum())

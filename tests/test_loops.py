@@ -1,0 +1,88 @@
+"""Loop closure (slam/loops.py) on keyframes of the analytic street: a drifted return to an old keyframe is
+verified and corrected by the pose graph, its edges kept for the global BA; a candidate that only the drifted
+estimate puts near an old keyframe is rejected; without a metric scale nothing is tried."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from slam_scene import CAMERA, Street, pose
+
+from slam_prior.geometry import lie
+from slam_prior.geometry.resample import mean_inverse_depth
+from slam_prior.slam.ba import BAOptions
+from slam_prior.slam.correspondence import DisFlow, DisFlowOptions
+from slam_prior.slam.graph import FactorGraph
+from slam_prior.slam.keyframes import KeyframeBuffer
+from slam_prior.slam.loops import LoopCloser, LoopOptions, camera_centres
+
+BA_CAMERA = CAMERA.resize(CAMERA.width // 8, CAMERA.height // 8)
+FIRST_PASS = 34  # keyframes 1 m apart down the street; then the camera is back near the start
+
+
+def _world_to_camera(T_wc: np.ndarray) -> torch.Tensor:
+    return lie.from_matrix(torch.from_numpy(np.linalg.inv(T_wc)))
+
+
+def _buffer(second_pass_z: list[float], drift: np.ndarray, metric: bool = True) -> FactorGraph:
+    """Keyframes at z = 0, 1, … (first pass) and then at `second_pass_z` (truth), the latter placed by the
+    estimate with the error T_wc(estimate) = T_wc(truth) · `drift`; depths exact at the BA resolution."""
+    street = Street(seed=4)
+    source = DisFlow(DisFlowOptions(preset=0))
+    buffer = KeyframeBuffer(BA_CAMERA.height, BA_CAMERA.width)
+    truth = [pose(0.2 * np.sin(0.3 * z), float(z)) for z in range(FIRST_PASS)]
+    truth += [pose(0.2 * np.sin(0.3 * z), z, yaw=0.02) for z in second_pass_z]
+    for k, T_wc in enumerate(truth):
+        rgb, depth = street.render(T_wc, CAMERA)
+        inverse, mass = mean_inverse_depth(depth.astype(np.float64), depth > 0, BA_CAMERA.size)
+        disps = torch.from_numpy(np.where(mass > 0.5, inverse, 0.02))
+        estimate = T_wc @ drift if k >= FIRST_PASS else T_wc
+        prior = disps if metric else None
+        alpha = torch.full_like(disps, 1.0) if metric else None
+        buffer.append(k, 0.1 * k, 0, source.features(rgb), _world_to_camera(estimate), disps, prior, alpha)
+    graph = FactorGraph(buffer, source, BA_CAMERA.as_tensor())
+    graph.truth = np.stack(truth)
+    return graph
+
+
+def _drift(lateral: float, yaw: float) -> np.ndarray:
+    return pose(lateral, 0.0, yaw=yaw)
+
+
+def test_a_drifted_return_is_verified_and_the_pose_graph_closes_the_loop():
+    graph = _buffer([0.5, 1.5, 2.5], _drift(0.6, np.radians(1.5)))
+    b = graph.buffer
+    closer = LoopCloser(graph, LoopOptions(), BAOptions())
+    k = b.count - 1
+    error_before = np.linalg.norm(camera_centres(b.poses[k:k + 1])[0][0] - graph.truth[k][:3, 3])
+    assert error_before > 0.5
+    assert closer.check(k)
+    (old, new), = closer.summary()["pairs"]
+    assert new == k and abs(graph.truth[old][2, 3] - graph.truth[k][2, 3]) <= 1.0  # a truly overlapping keyframe
+    error_after = np.linalg.norm(camera_centres(b.poses[k:k + 1])[0][0] - graph.truth[k][:3, 3])
+    assert error_after < 0.1 < error_before / 5
+    kept = camera_centres(b.poses[: old + 1])[0]  # the keyframes up to the loop's old end stay
+    np.testing.assert_allclose(kept, graph.truth[: old + 1, :3, 3], atol=1e-9)
+    # the pair's edges wait for the global BA in the retired set, matched under the corrected poses
+    assert graph.has_edge(old, k) and graph.has_edge(k, old) and len(graph.active) == 0
+    retired = graph.retired
+    assert {(int(i), int(j)) for i, j in zip(retired.ii, retired.jj, strict=True)} == {(old, k), (k, old)}
+    assert float(retired.weight.mean()) > 0.1
+
+
+def test_a_return_that_only_the_estimate_makes_is_rejected():
+    # truly 12 m further down the street, believed back at the start: the views do not agree
+    graph = _buffer([12.5, 13.5, 14.5], _drift(0.0, 0.0) @ pose(0.0, -12.0))
+    b = graph.buffer
+    before = b.poses.clone()
+    closer = LoopCloser(graph, LoopOptions(), BAOptions())
+    assert not closer.check(b.count - 1)
+    assert closer.summary()["accepted"] == 0 and closer.summary()["pairs"] == []
+    assert closer.summary()["rejected"] >= 1
+    torch.testing.assert_close(b.poses, before)
+
+
+def test_without_a_metric_scale_no_loop_is_looked_for():
+    graph = _buffer([0.5, 1.5, 2.5], _drift(0.6, 0.0), metric=False)
+    closer = LoopCloser(graph, LoopOptions(), BAOptions())
+    assert not closer.check(graph.buffer.count - 1) and closer.rejected == 0
