@@ -202,6 +202,25 @@ def test_mesh_is_world_geometry_with_colours(driving):
     assert np.all(driving.trajectory.positions >= lo) and np.all(driving.trajectory.positions <= hi)
 
 
+def test_laps_drive_the_same_loop_again_so_places_are_revisited_mid_run():
+    one = make_sequence("driving", frames=900, seed=2, width=64, height=32)
+    two = make_sequence("driving", frames=900, seed=2, width=64, height=32, laps=2)
+    assert two.config["laps"] == 2 and "laps" not in one.config
+    for seq, returns in ((one, False), (two, True)):
+        p = seq.trajectory.positions
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+        half = arc[-1] / 2
+        later, earlier = p[(arc > half + 30) & (arc < 2 * half - 30)], p[arc < half - 10]
+        # the nearest position of the first half of the path to each of the second half: two laps drive over the
+        # first lap again (lane wander only), one lap goes round the other side of the loop
+        gap = np.linalg.norm(later[:, None] - earlier[None], axis=-1).min(axis=1)
+        assert (gap.max() < 1.0) == returns and (gap.min() > 20.0) != returns
+    with pytest.raises(SlamPriorError, match="laps"):
+        make_sequence("indoor", frames=2, laps=2)
+    with pytest.raises(SlamPriorError, match="laps"):
+        make_sequence("driving", frames=2, laps=0)
+
+
 def test_bad_arguments_raise_clear_errors():
     with pytest.raises(SlamPriorError, match="unknown"):
         make_sequence("moon", frames=2)
