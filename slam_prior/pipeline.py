@@ -316,6 +316,7 @@ def loop_metrics(summary: RunSummary) -> dict:
         checked += 1
         true += bool(np.linalg.norm(D[:3, 3]) < TRUE_LOOP_M and angle < TRUE_LOOP_DEG)
     loops["precision"] = true / checked if checked else None
+    loops["seconds"] = summary.result.stats["loop_seconds"]  # looking for loops and closing them, while tracking
     return loops
 
 
