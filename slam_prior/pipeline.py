@@ -165,6 +165,8 @@ def run_slam(
                 viz.log_pose(frame, pose, is_keyframe)
                 for index, road in system.take_new_road():
                     viz.log_ground(index, road)
+                for before, after in system.take_new_loops():
+                    viz.log_loop_correction(before, after)
                 bar.update(1)
                 bar.set_postfix_str(f"track {system.stats['frames'] / max(system.stats['track_seconds'], 1e-9):.1f} "
                                     "frames/s")

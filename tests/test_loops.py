@@ -68,6 +68,8 @@ def test_a_drifted_return_is_verified_and_the_pose_graph_closes_the_loop():
     retired = graph.retired
     assert {(int(i), int(j)) for i, j in zip(retired.ii, retired.jj, strict=True)} == {(old, k), (k, old)}
     assert float(retired.weight.mean()) > 0.1
+    (before, after), = closer.corrections  # what a live view shows: the keyframes before and after the pose graph
+    assert len(before) == len(after) == k + 1 and np.linalg.norm(before[-1] - after[-1]) > 0.5
 
 
 def test_a_return_that_only_the_estimate_makes_is_rejected():

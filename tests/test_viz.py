@@ -65,6 +65,8 @@ def test_rerun_logger_maps_poses_cameras_and_points():
     road[2:] = True
     viz.log_ground(7, road)
     assert isinstance(spy.logged["ground/road"], rr.SegmentationImage)
+    viz.log_loop_correction(np.zeros((3, 3)), np.ones((3, 3)))
+    assert isinstance(spy.logged["world/loop/after"], rr.LineStrips3D)
     viz.log_trajectory("estimate", Trajectory(np.arange(3.0), np.tile(np.eye(4), (3, 1, 1))))
     assert "world/trajectory/estimate" in spy.logged
     viz.log_mesh(o3d.geometry.TriangleMesh.create_box())

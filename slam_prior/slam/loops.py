@@ -76,6 +76,8 @@ class LoopCloser:
         self.ba = ba
         self.loops: list[Loop] = []
         self.rejected = 0
+        self.corrections: list[tuple[np.ndarray, np.ndarray]] = []  # keyframe centres before / after each closure,
+        # world frame (taken by a live view: SlamSystem.take_new_loops)
         self._quiet_until = -1
 
     def check(self, k: int) -> bool:
@@ -165,6 +167,7 @@ class LoopCloser:
         information[len(ii) - len(loops):] *= o.loop_weight
         fixed = idx <= loop.old
         b.poses[idx] = optimise_pose_graph(poses, RelativePoses(ii, jj, measured, information), fixed)
+        self.corrections.append((camera_centres(poses)[0], camera_centres(b.poses[idx])[0]))
         self.graph.add_retired([(loop.old, loop.new), (loop.new, loop.old)])
 
     def summary(self) -> dict:

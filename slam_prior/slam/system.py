@@ -487,6 +487,14 @@ class SlamSystem:
         b.disps[last] = torch.from_numpy(fit.inverse_depth)
         return lie.from_matrix(torch.from_numpy(fit.pose) @ lie.matrix(b.poses[last]))
 
+    def take_new_loops(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """For a live view: the segment's keyframe camera centres (K, 3) before and after each loop closed since
+        the last call (world frame)."""
+        if self.loop_closer is None:
+            return []
+        new, self.loop_closer.corrections = self.loop_closer.corrections, []
+        return new
+
     def take_new_road(self) -> list[tuple[int, np.ndarray]]:
         """For a live view: (frame index, (h, w) bool road pixels at the BA resolution) of each keyframe whose
         road plane was accepted since the last call."""

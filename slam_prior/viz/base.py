@@ -24,6 +24,10 @@ class Visualizer:
         """The pixels of keyframe `index` (frame index) an accepted road plane took as road (`--camera-height`):
         (h, w) bool at the BA resolution, logged when the next keyframe has confirmed the plane."""
 
+    def log_loop_correction(self, before: np.ndarray, after: np.ndarray) -> None:
+        """A loop was closed: the keyframe camera centres (K, 3) of the tracked segment before and after the pose
+        graph moved them (the SLAM's world frame)."""
+
     def log_trajectory(self, name: str, trajectory: Trajectory) -> None:
         """A whole trajectory, e.g. 'estimate' or 'ground_truth'."""
 

@@ -1,6 +1,7 @@
 """Live view in rerun: camera with image / prior depth / normals, keyframe point clouds, trajectories,
 the road pixels of the camera height's planes and the TSDF mesh. Entity tree: world/camera (pose, pinhole,
-images), world/keyframes/<i>, world/trajectory/<name>, world/map, ground/road (the last keyframe's road).
+images), world/keyframes/<i>, world/trajectory/<name>, world/loop/before|after (the keyframes around the last
+loop closed), world/map, ground/road (the last keyframe's road).
 World frame as the SLAM's; camera frame OpenCV (RDF)."""
 
 from __future__ import annotations
@@ -91,6 +92,11 @@ class RerunVisualizer(Visualizer):
     def log_ground(self, index: int, road: np.ndarray) -> None:
         self.stream.log("ground/road", self._rr.SegmentationImage(np.asarray(road, dtype=np.uint8)))
         self.stream.log("ground/keyframe", self._rr.Scalars(float(index)))
+
+    def log_loop_correction(self, before: np.ndarray, after: np.ndarray) -> None:
+        rr = self._rr
+        self.stream.log("world/loop/before", rr.LineStrips3D([before], colors=[(160, 160, 160)]))
+        self.stream.log("world/loop/after", rr.LineStrips3D([after], colors=[(0, 200, 255)]))
 
     def log_trajectory(self, name: str, trajectory: Trajectory) -> None:
         self.stream.log(f"world/trajectory/{name}", self._rr.LineStrips3D([trajectory.positions]), static=True)
