@@ -38,7 +38,7 @@ class LoopOptions:
     min_gap: int = 30  # keyframes back at least (the proximity edges look back 16 / 24)
     radius: float = 10.0  # m between camera centres
     max_angle: float = 30.0  # degrees between viewing directions
-    candidates: int = 3  # closest candidates verified per keyframe
+    candidates: int = 2  # closest candidates verified per keyframe
     max_flow: float = 64.0  # frame distance (px at half the BA resolution) of a candidate under the estimate
     min_inliers: float = 0.3  # share of a keyframe's pixels matched within `inlier_px` of the fitted pose
     inlier_px: float = 1.5  # BA px
@@ -47,7 +47,9 @@ class LoopOptions:
     drift: float = 0.05  # the correction of the estimate is at most this share of the path between the two
     drift_floor_m: float = 1.0  # (+ this) and at most `drift_deg` (+ 2°) per 100 m of that path
     drift_deg: float = 3.0
-    cooldown: int = 5  # keyframes after an accepted loop before the next is looked for
+    cooldown: int = 10  # keyframes after an accepted loop before the next is looked for (a revisit offers one at
+    # every keyframe; each verification costs two dense matches and two fits)
+    retry: int = 3  # keyframes after a rejected candidate before the next is looked for
     odometry_sigma: tuple[float, float] = (0.05, 0.005)  # m, rad: of the keyframe-to-keyframe poses in the graph
     loop_weight: float = 10.0  # information of a loop edge relative to an odometry edge
 
@@ -86,7 +88,8 @@ class LoopCloser:
         start = b.segment_start(k)
         if k < self._quiet_until or k - start <= o.min_gap or not b.constrains_scale(start, k):
             return False
-        for j in self._candidates(k, start):
+        candidates = self._candidates(k, start)
+        for j in candidates:
             loop = self._verify(j, k)
             if loop is None:
                 self.rejected += 1
@@ -94,6 +97,8 @@ class LoopCloser:
             self._close(loop, start)
             self._quiet_until = k + o.cooldown
             return True
+        if candidates:
+            self._quiet_until = k + o.retry
         return False
 
     def _candidates(self, k: int, start: int) -> list[int]:
