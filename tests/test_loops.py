@@ -72,6 +72,15 @@ def test_a_drifted_return_is_verified_and_the_pose_graph_closes_the_loop():
     assert len(before) == len(after) == k + 1 and np.linalg.norm(before[-1] - after[-1]) > 0.5
 
 
+def test_a_drift_too_large_for_the_estimate_s_seed_is_closed_from_the_same_place_guess():
+    graph = _buffer([0.5, 1.5, 2.5], _drift(3.0, np.radians(3.0)))  # within what 65 m of path may drift
+    b = graph.buffer
+    k = b.count - 1
+    assert LoopCloser(graph, LoopOptions(), BAOptions()).check(k)
+    error_after = np.linalg.norm(camera_centres(b.poses[k:k + 1])[0][0] - graph.truth[k][:3, 3])
+    assert error_after < 0.15
+
+
 def test_a_return_that_only_the_estimate_makes_is_rejected():
     # truly 12 m further down the street, believed back at the start: the views do not agree
     graph = _buffer([12.5, 13.5, 14.5], _drift(0.0, 0.0) @ pose(0.0, -12.0))

@@ -5,7 +5,8 @@ agree across it.
 Candidates are geometric (the DROID-SLAM way, made reliable by a metric scale): keyframes at least `min_gap`
 keyframes back whose camera centres lie within `radius` metres and whose viewing directions within `max_angle`,
 closest first, kept if the current estimate makes their views overlap (`graph.frame_distance`). A candidate is
-accepted when the dense matches of the pair, both directions, give one relative pose: a motion-only fit on each
+accepted when the dense matches of the pair, both directions (seeded by the estimate, and by no motion at all for a
+drift the estimate's seed cannot lead the matcher through), give one relative pose: a motion-only fit on each
 keyframe's depth, the two fits agreeing, a share of the pixels consistent with them, and a correction of the
 current estimate no larger than the drift the path between them can have built up (a false match on the repeated
 facades of a street asks for a jump; a loop is worth less than a false loop costs).
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from slam_prior.camera import pixel_coordinates
 from slam_prior.geometry import lie
 from slam_prior.geometry.projective import reproject
 from slam_prior.slam.ba import BAOptions
@@ -114,12 +116,24 @@ class LoopCloser:
         flow = frame_distance(b, self.graph.intrinsics, [k] * len(chosen), chosen.tolist()).numpy()
         return [int(j) for j, f in zip(chosen, flow, strict=True) if f < o.max_flow]
 
-    def _fit(self, a: int, c: int, target: torch.Tensor, weight: torch.Tensor) -> tuple[torch.Tensor, float]:
-        """Pose of keyframe c fitted to keyframe a's depth and its matches in c, and the share of a's pixels
-        matched within `inlier_px` of that pose."""
+    def _matches(self, j: int, k: int, same_place: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """Dense matches j -> k and k -> j (targets (2, h, w, 2), weights): seeded by the current estimate, or, with
+        `same_place`, by no motion at all, for a drift too large for the estimate's seed to lead the matcher."""
+        if not same_place:
+            return self.graph.correspondences(torch.tensor([j, k]), torch.tensor([k, j]))
+        b = self.graph.buffer
+        grid = pixel_coordinates(b.height, b.width, np.float32)
+        t_jk, w_jk, t_kj, w_kj = self.graph.source.match_both(b.features[j], b.features[k], grid, grid)
+        return (torch.from_numpy(np.stack([t_jk, t_kj]).astype(np.float32)),
+                torch.from_numpy(np.stack([w_jk, w_kj]).astype(np.float32)))
+
+    def _fit(self, a: int, c: int, target: torch.Tensor, weight: torch.Tensor,
+             guess: torch.Tensor) -> tuple[torch.Tensor, float]:
+        """Pose of keyframe c fitted from `guess` to keyframe a's depth and its matches in c, and the share of a's
+        pixels matched within `inlier_px` of that pose."""
         b, intr = self.graph.buffer, self.graph.intrinsics
         target, weight = target.double(), weight.double()
-        pose = refine_pose(b.poses[a], b.disps[a], intr, b.poses[c], target, weight, iterations=8, robust=self.ba)
+        pose = refine_pose(b.poses[a], b.disps[a], intr, guess, target, weight, iterations=8, robust=self.ba)
         rep = reproject(torch.stack([b.poses[a], pose]), b.disps[a][None].expand(2, -1, -1), intr,
                         torch.tensor([0]), torch.tensor([1]))
         close = (rep.coords[0] - target).norm(dim=-1) < self.options.inlier_px
@@ -128,9 +142,14 @@ class LoopCloser:
 
     def _verify(self, j: int, k: int) -> Loop | None:
         o, b = self.options, self.graph.buffer
-        targets, weights = self.graph.correspondences(torch.tensor([j, k]), torch.tensor([k, j]))
-        pose_k, share_jk = self._fit(j, k, targets[0], weights[0])
-        pose_j, share_kj = self._fit(k, j, targets[1], weights[1])
+        best = None
+        for same_place in (False, True):  # the estimate's guess, then "the same place" (matches, pose guesses)
+            targets, weights = self._matches(j, k, same_place)
+            pose_k, share_jk = self._fit(j, k, targets[0], weights[0], b.poses[j] if same_place else b.poses[k])
+            pose_j, share_kj = self._fit(k, j, targets[1], weights[1], b.poses[k] if same_place else b.poses[j])
+            if best is None or min(share_jk, share_kj) > min(best[1], best[3]):
+                best = pose_k, share_jk, pose_j, share_kj
+        pose_k, share_jk, pose_j, share_kj = best
         fitted = relative_poses(torch.stack([b.poses[j], pose_k]), torch.tensor([0]), torch.tensor([1]))[0]
         reverse = relative_poses(torch.stack([pose_j, b.poses[k]]), torch.tensor([0]), torch.tensor([1]))[0]
         current = relative_poses(b.poses, torch.tensor([j]), torch.tensor([k]))[0]
