@@ -42,7 +42,8 @@ class LoopOptions:
     max_angle: float = 30.0  # degrees between viewing directions
     candidates: int = 2  # closest candidates verified per keyframe
     max_flow: float = 64.0  # frame distance (px at half the BA resolution) of a candidate under the estimate
-    min_inliers: float = 0.3  # share of a keyframe's pixels matched within `inlier_px` of the fitted pose
+    min_inliers: float = 0.2  # share of a keyframe's pixels matched within `inlier_px` of the fitted pose (the
+    # end of the 1,800-frame drive meets its start at 20-23 %; a view that only the estimate overlaps: 3 %)
     inlier_px: float = 1.5  # BA px
     agreement_m: float = 0.3  # the two fits' relative translations differ by at most this (+ 5 % of its length)
     agreement_deg: float = 2.0  # and their rotations by at most this
