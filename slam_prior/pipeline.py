@@ -29,6 +29,7 @@ from slam_prior.evaluation.reconstruction import Views, reconstruction_metrics
 from slam_prior.evaluation.report import odometry_summary, write_json
 from slam_prior.evaluation.trajectory import alignment_for_prior
 from slam_prior.geometry.rolling_shutter import UnrolledFrames, angular_velocities
+from slam_prior.geometry.rotation import rotation_angle_deg
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import write_kitti, write_tum
 from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_cloud
@@ -314,9 +315,8 @@ def loop_metrics(summary: RunSummary) -> dict:
         if pa is None or pb is None:
             continue
         D = np.linalg.inv(gt.poses[pa]) @ gt.poses[pb]
-        angle = np.degrees(np.arccos(np.clip((np.trace(D[:3, :3]) - 1) / 2, -1.0, 1.0)))
         checked += 1
-        true += bool(np.linalg.norm(D[:3, 3]) < TRUE_LOOP_M and angle < TRUE_LOOP_DEG)
+        true += bool(np.linalg.norm(D[:3, 3]) < TRUE_LOOP_M and rotation_angle_deg(D[:3, :3]) < TRUE_LOOP_DEG)
     loops["precision"] = true / checked if checked else None
     loops["seconds"] = summary.result.stats["loop_seconds"]  # looking for loops and closing them, while tracking
     return loops

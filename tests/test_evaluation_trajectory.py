@@ -130,3 +130,14 @@ def test_kitti_metric_follows_the_fitted_scale():
         assert fitted.kitti.t_rel == pytest.approx(0.0, abs=1e-7)
     rigid = evaluate_odometry(gt, est, "se3")
     assert rigid.kitti.t_rel == pytest.approx(metric.kitti.t_rel, rel=1e-9)  # relative poses ignore SE3
+
+
+def test_rotation_angle_from_the_trace_of_known_rotations():
+    from scipy.spatial.transform import Rotation
+
+    from slam_prior.geometry.rotation import rotation_angle_deg
+
+    angles = np.array([0.0, 1.0, 30.0, 90.0, 179.0])
+    R = Rotation.from_rotvec(np.radians(angles)[:, None] * np.array([0.6, 0.0, 0.8])).as_matrix()
+    np.testing.assert_allclose(rotation_angle_deg(R), angles, atol=1e-5)
+    assert rotation_angle_deg(np.eye(3) * (1 + 1e-12)) == 0.0  # rounding past cos = 1 is clipped, not NaN

@@ -26,6 +26,7 @@ import torch
 from slam_prior.camera import pixel_coordinates
 from slam_prior.geometry import lie
 from slam_prior.geometry.projective import reproject
+from slam_prior.geometry.rotation import rotation_angle_deg
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.graph import FactorGraph, frame_distance
 from slam_prior.slam.motion_filter import matched_pixels
@@ -204,9 +205,8 @@ class LoopCloser:
 def _difference(A: torch.Tensor, B: torch.Tensor) -> tuple[float, float]:
     """Translation (pose units) and rotation (degrees) between two poses (7,)."""
     M = lie.matrix(torch.stack([A, B]))
-    D = M[0] @ lie.invert_matrix(M[1:])[0]
-    cos = float(((torch.trace(D[:3, :3]) - 1) / 2).clamp(-1, 1))
-    return float(D[:3, 3].norm()), float(np.degrees(np.arccos(cos)))
+    D = (M[0] @ lie.invert_matrix(M[1:])[0]).numpy()
+    return float(np.linalg.norm(D[:3, 3])), float(rotation_angle_deg(D[:3, :3]))
 
 
 def _path_length(poses: torch.Tensor) -> float:
