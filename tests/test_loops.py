@@ -97,3 +97,44 @@ def test_without_a_metric_scale_no_loop_is_looked_for():
     graph = _buffer([0.5, 1.5, 2.5], _drift(0.6, 0.0), metric=False)
     closer = LoopCloser(graph, LoopOptions(), BAOptions())
     assert not closer.check(graph.buffer.count - 1) and closer.rejected == 0
+
+
+def _index_images(closer: LoopCloser, graph: FactorGraph, images: dict[int, np.ndarray] | None = None) -> None:
+    """Give the closer every keyframe's image (rendered at its true pose unless `images` says otherwise)."""
+    street = Street(seed=4)
+    for k, T_wc in enumerate(graph.truth):
+        closer.add_image(k, images[k] if images and k in images else street.render(T_wc, CAMERA)[0])
+
+
+def test_a_drift_beyond_the_search_radius_is_found_by_appearance():
+    graph = _buffer([0.5, 1.5, 2.5], _drift(3.0, np.radians(3.0)))
+    b = graph.buffer
+    k = b.count - 1
+    blind = LoopCloser(graph, LoopOptions(radius=1.0, appearance=False), BAOptions())
+    assert not blind.check(k) and blind.rejected == 0  # the poses alone find no candidate
+    closer = LoopCloser(graph, LoopOptions(radius=1.0), BAOptions())
+    _index_images(closer, graph)
+    assert closer.check(k)
+    (old, new), = closer.summary()["pairs"]
+    assert new == k and abs(graph.truth[old][2, 3] - graph.truth[k][2, 3]) <= 2.0  # views that overlap
+    assert np.linalg.norm(camera_centres(b.poses[k:k + 1])[0][0] - graph.truth[k][:3, 3]) < 0.15
+
+
+def test_a_look_alike_found_by_appearance_is_rejected_by_the_geometry():
+    # truly 12 m down the street, but its images are those of the start (a repeated facade): appearance proposes
+    # the start; with the default drift bound it is too far to be a candidate, and with a bound loose enough to let
+    # it through, the dense matches of the keyframes' own views refuse it
+    graph = _buffer([12.5, 13.5, 14.5], _drift(0.0, 0.0))
+    b = graph.buffer
+    k = b.count - 1
+    before = b.poses.clone()
+    street = Street(seed=4)
+    start = {j: street.render(graph.truth[j - FIRST_PASS + 1], CAMERA)[0] for j in range(FIRST_PASS, b.count)}
+    tight = LoopCloser(graph, LoopOptions(), BAOptions())
+    _index_images(tight, graph, start)
+    assert tight._similar[k][0][1] > 0.9 and not tight._look_alikes(k)  # the same image, 12 m away
+    loose = LoopCloser(graph, LoopOptions(drift=0.5), BAOptions())
+    _index_images(loose, graph, start)
+    assert loose._look_alikes(k)
+    assert not loose.check(k) and loose.rejected >= 1
+    torch.testing.assert_close(b.poses, before)

@@ -2,14 +2,17 @@
 the loop with a pose graph; the pair joins the factor graph, so the final dense BA makes the depths and the map
 agree across it.
 
-Candidates are geometric (the DROID-SLAM way, made reliable by a metric scale): keyframes at least `min_gap`
-keyframes back whose camera centres lie within `radius` metres and whose viewing directions within `max_angle`,
-closest first, kept if the current estimate makes their views overlap (`graph.frame_distance`). A candidate is
-accepted when the dense matches of the pair, both directions (seeded by the estimate, and by no motion at all for a
-drift the estimate's seed cannot lead the matcher through), give one relative pose: a motion-only fit on each
-keyframe's depth, the two fits agreeing, a share of the pixels consistent with them, and a correction of the
-current estimate no larger than the drift the path between them can have built up (a false match on the repeated
-facades of a street asks for a jump; a loop is worth less than a false loop costs).
+Candidates come two ways. Geometric (the DROID-SLAM way, made reliable by a metric scale): keyframes at least
+`min_gap` keyframes back whose camera centres lie within `radius` metres and whose viewing directions within
+`max_angle`, closest first, kept if the current estimate makes their views overlap (`graph.frame_distance`).
+Appearance, for a drift larger than that radius: the keyframes whose bags of words are most similar
+(`places.PlaceIndex`), kept when similar enough and when the previous keyframe's most similar ones lie beside them
+(a place seen again is seen again from the next keyframe too; one look-alike facade is not).
+A candidate is accepted when the dense matches of the pair, both directions (seeded by the estimate, and by no
+motion at all for a drift the estimate's seed cannot lead the matcher through), give one relative pose: a
+motion-only fit on each keyframe's depth, the two fits agreeing, a share of the pixels consistent with them, and a
+correction of the current estimate no larger than the drift the path between them can have built up (a false match
+on the repeated facades of a street asks for a jump; a loop is worth less than a false loop costs).
 
 Only runs whose scale is metric (a depth prior or a camera height) close loops: a monocular run drifts in scale,
 which an SE3 pose graph cannot spread (Sim3 is not built).
@@ -30,6 +33,7 @@ from slam_prior.geometry.rotation import rotation_angle_deg
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.graph import FactorGraph, frame_distance
 from slam_prior.slam.motion_filter import matched_pixels
+from slam_prior.slam.places import PlaceIndex
 from slam_prior.slam.pose_graph import RelativePoses, optimise_pose_graph, relative_poses
 from slam_prior.slam.pose_only import refine_pose
 
@@ -54,6 +58,11 @@ class LoopOptions:
     cooldown: int = 10  # keyframes after an accepted loop before the next is looked for (a revisit offers one at
     # every keyframe; each verification costs two dense matches and two fits)
     retry: int = 3  # keyframes after a rejected candidate before the next is looked for
+    appearance: bool = True  # candidates by appearance too (places.PlaceIndex)
+    similar: int = 3  # most similar keyframes noted per keyframe; the first of them is the appearance candidate
+    min_similarity: float = 0.4  # of two keyframes' bags of words (inner product of unit tf-idf vectors; on the
+    # synthetic drives, eval/results/place_recognition.md: look-alike facades reach 0.3-0.5, revisits 0.4-0.9)
+    consistency: int = 4  # keyframes: an appearance candidate needs one of the previous keyframe's within this
     odometry_sigma: tuple[float, float] = (0.05, 0.005)  # m, rad: of the keyframe-to-keyframe poses in the graph
     loop_weight: float = 10.0  # information of a loop edge relative to an odometry edge
 
@@ -85,6 +94,17 @@ class LoopCloser:
         self.corrections: list[tuple[np.ndarray, np.ndarray]] = []  # keyframe centres before / after each closure,
         # world frame (taken by a live view: SlamSystem.take_new_loops)
         self._quiet_until = -1
+        self.places = PlaceIndex() if options.appearance else None
+        self._similar: dict[int, list[tuple[int, float]]] = {}  # keyframe -> its most similar older keyframes
+
+    def add_image(self, k: int, rgb: np.ndarray) -> None:
+        """Index keyframe k's image (every keyframe, in buffer order) and note its most similar older keyframes."""
+        if self.places is None:
+            return
+        o = self.options
+        self.places.add(k, rgb)
+        self._similar[k] = self.places.query(k, self.graph.buffer.segment_start(k), k - o.min_gap, o.similar)
+        self._similar.pop(k - 2, None)
 
     def check(self, k: int) -> bool:
         """Look for a loop of keyframe k; close it and return True when one is accepted."""
@@ -106,6 +126,30 @@ class LoopCloser:
         return False
 
     def _candidates(self, k: int, start: int) -> list[int]:
+        """Geometric candidates, closest first, then appearance candidates, most similar first."""
+        geometric = self._near(k, start)
+        return geometric + [j for j in self._look_alikes(k) if j not in geometric]
+
+    def _look_alikes(self, k: int) -> list[int]:
+        """The most similar older keyframe when similar enough, beside one of the previous keyframe's most similar,
+        and no farther under the estimate than the path between them can have drifted."""
+        o, b = self.options, self.graph.buffer
+        hits = self._similar.get(k, [])
+        if not hits or hits[0][1] < o.min_similarity:
+            return []
+        j = hits[0][0]
+        if not any(abs(j - i) <= o.consistency for i, _ in self._similar.get(k - 1, [])):
+            return []
+        centres, _ = camera_centres(b.poses[torch.tensor([j, k])])
+        return [j] if np.linalg.norm(centres[1] - centres[0]) <= self._drift_bound(j, k)[0] else []
+
+    def _drift_bound(self, j: int, k: int) -> tuple[float, float]:
+        """The largest correction (pose units, degrees) a loop j-k may ask: what the path between can drift."""
+        o = self.options
+        path = _path_length(self.graph.buffer.poses[j : k + 1])
+        return o.drift_floor_m + o.drift * path, 2.0 + o.drift_deg * path / 100.0
+
+    def _near(self, k: int, start: int) -> list[int]:
         o, b = self.options, self.graph.buffer
         old = np.arange(start, k - o.min_gap + 1)
         centres, axes = camera_centres(b.poses[torch.from_numpy(np.append(old, k))])
@@ -158,12 +202,13 @@ class LoopCloser:
         agree_m, agree_deg = _difference(fitted, reverse)
         moved_m, moved_deg = _difference(fitted, current)
         path = _path_length(b.poses[j : k + 1])
+        bound_m, bound_deg = self._drift_bound(j, k)
         reasons = []
         if min(share_jk, share_kj) < o.min_inliers:
             reasons.append(f"inliers {100 * share_jk:.0f} / {100 * share_kj:.0f} %")
         if agree_m > o.agreement_m + 0.05 * float(fitted[:3].norm()) or agree_deg > o.agreement_deg:
             reasons.append(f"the two fits differ by {agree_m:.2f} m, {agree_deg:.1f}°")
-        if moved_m > o.drift_floor_m + o.drift * path or moved_deg > 2.0 + o.drift_deg * path / 100.0:
+        if moved_m > bound_m or moved_deg > bound_deg:
             reasons.append(f"a correction of {moved_m:.2f} m, {moved_deg:.1f}° after {path:.0f} m")
         frames = b.frame_index[j], b.frame_index[k]
         if reasons:

@@ -296,6 +296,10 @@ class SlamSystem:
         k = self.buffer.append(frame.index, frame.timestamp, self.segment, features, pose, disps, prior, alpha)
         if self.ground is not None:
             self.ground.add_image(k, rgb)
+        if self.loop_closer is not None:
+            began = time.perf_counter()
+            self.loop_closer.add_image(k, rgb)
+            self.stats["loop_seconds"] += time.perf_counter() - began
         self.stats["keyframes"] += 1
         return k
 
