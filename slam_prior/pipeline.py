@@ -32,8 +32,9 @@ from slam_prior.geometry.rolling_shutter import UnrolledFrames, angular_velociti
 from slam_prior.geometry.rotation import rotation_angle_deg
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.trajectory import write_kitti, write_tum
+from slam_prior.map_size import DEFAULT_MAP_SIZE, FULL
 from slam_prior.mapping import TSDFMap, fuse_keyframes, write_mesh, write_point_cloud
-from slam_prior.mapping.export import simplify_mesh
+from slam_prior.mapping.export import simplify_mesh, thin_point_cloud
 from slam_prior.mapping.multiview import KeyframeSweep
 from slam_prior.mapping.prior_depth import CorrectedPriorDepths, KeyframePriors
 from slam_prior.prefetch import PendingPrediction, frames_with_predictions
@@ -351,7 +352,8 @@ class PipelineOptions:
     map: bool = True  # fuse the keyframes into a TSDF and export it
     voxel_size: float | None = None  # metres; None: from the keyframe depths
     map_depth: str = "prior"  # what the map fuses: "prior" (corrected to the BA), "multiview" or "ba"; see map_depths
-    mesh_triangles: int | None = None  # decimate the written mesh to at most this many triangles
+    map_size: int = DEFAULT_MAP_SIZE  # at most this many triangles in map_mesh.ply and points in map_points.ply
+    # (map_size.FULL: every one; the metrics use the full mesh)
     viewer: str | None = None  # see slam_prior.viz.make_visualizer
     device: str = "cpu"  # of the depth network
     precision: str = "auto"  # of the depth network: auto (bf16 where the device computes it natively), bf16, fp32
@@ -370,9 +372,9 @@ class WrittenMap:
 
 
 def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | None, out: Path,
-              viz: Visualizer, source: str = "prior", max_triangles: int | None = None) -> WrittenMap | None:
-    """Fuse, extract and write the keyframe map (the mesh decimated to `max_triangles` when given; the point
-    cloud keeps every vertex); return it, or None (with a warning) when there is nothing to fuse or Open3D
+              viz: Visualizer, source: str = "prior", size: int = FULL) -> WrittenMap | None:
+    """Fuse, extract and write the keyframe map (the mesh decimated to `size` triangles and the point cloud thinned
+    to `size` points, unless FULL); return it, or None (with a warning) when there is nothing to fuse or Open3D
     fails: the trajectory and the metrics do not depend on the map."""
     if len(summary.result.keyframe_indices) == 0:
         logger.warning("map: the run kept no keyframe; no map written")
@@ -389,11 +391,15 @@ def write_map(summary: RunSummary, frames: Sequence[Frame], voxel_size: float | 
         if len(mesh.vertices) == 0:
             logger.warning("map: no surface was fused (no valid keyframe depth in range); no map written")
             return None
-        write_point_cloud(out / "map_points.ply", tsdf.extract_point_cloud())
-        exported = mesh if max_triangles is None else simplify_mesh(mesh, max_triangles)
-        if exported is not mesh:
-            logger.info("map: mesh simplified from %d to %d triangles (the metrics use the full mesh)",
-                        len(mesh.triangles), len(exported.triangles))
+        cloud = tsdf.extract_point_cloud()
+        points = cloud if size == FULL else thin_point_cloud(cloud, size, tsdf.voxel_size)
+        write_point_cloud(out / "map_points.ply", points)
+        exported = mesh if size == FULL else simplify_mesh(mesh, size)
+        if exported is not mesh or points is not cloud:
+            logger.info("map: mesh simplified from %d to %d triangles, points thinned from %d to %d (the metrics use "
+                        "the full mesh; --map-size full writes every one)", len(mesh.triangles),
+                        len(exported.triangles), len(cloud.points), len(points.points))
+        del cloud, points
         write_mesh(out / "map_mesh.ply", exported)
     except RuntimeError as exc:  # Open3D reports its failures as RuntimeError
         logger.warning("map: Open3D failed (%s); no map written (the trajectory and metrics are)", exc)
@@ -427,7 +433,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     viz = make_visualizer(options.viewer)
     summary = None
     settings = {"map": options.map, "voxel_size": options.voxel_size, "map_depth": options.map_depth,
-                "mesh_triangles": options.mesh_triangles, **(extra_settings or {})}
+                "map_size": options.map_size, **(extra_settings or {})}
 
     def track(frames, corrected: bool, visualizer: Visualizer | None) -> RunSummary:
         return run_slam(frames, options.prior, options.slam, out, seed=options.seed, progress=options.progress,
@@ -454,7 +460,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
             if options.rolling_shutter > 0:
                 summary.prior_frames += first.prior_frames  # the prior ran in both passes
         viz.log_trajectory("estimate", summary.trajectory)
-        written = (write_map(summary, frames, options.voxel_size, out, viz, options.map_depth, options.mesh_triangles)
+        written = (write_map(summary, frames, options.voxel_size, out, viz, options.map_depth, options.map_size)
                    if options.map else None)
         mesh = None if written is None else written.mesh
         metrics = None

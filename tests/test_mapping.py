@@ -1,3 +1,5 @@
+import argparse
+
 import numpy as np
 import open3d as o3d
 import pytest
@@ -5,8 +7,9 @@ import pytest
 from slam_prior import SlamPriorError
 from slam_prior.camera import Pinhole
 from slam_prior.evaluation.reconstruction import Views, reconstruction_metrics, seen_points
+from slam_prior.map_size import FULL, parse_map_size
 from slam_prior.mapping import TSDFMap, write_mesh, write_point_cloud
-from slam_prior.mapping.export import simplify_mesh
+from slam_prior.mapping.export import edge_length, simplify_mesh, thin_point_cloud
 
 K = Pinhole(120.0, 120.0, 79.5, 59.5, 160, 120)
 CENTRE = np.array([0.0, 0.0, 3.0])  # sphere in world coordinates, metres
@@ -93,6 +96,36 @@ def test_simplified_mesh_keeps_the_surface_and_its_colours(sphere_map):
     assert simplify_mesh(simple, 5000) is simple
     with pytest.raises(SlamPriorError, match="at least 1"):
         simplify_mesh(mesh, 0)
+
+
+def test_a_mesh_far_over_its_budget_is_clustered_then_decimated(sphere_map):
+    mesh = sphere_map.extract_mesh()
+    budget = len(mesh.triangles) // 10  # over four times the budget: vertex clustering first
+    simple = simplify_mesh(mesh, budget)
+    assert budget // 2 < len(simple.triangles) <= budget
+    radial = np.abs(np.linalg.norm(np.asarray(simple.vertices) - CENTRE, axis=1) - RADIUS)
+    assert np.median(radial) < 0.01 and edge_length(simple) > 2 * edge_length(mesh)
+
+
+def test_a_point_cloud_is_thinned_to_its_budget_on_a_grid():
+    # a 2 m × 2 m plane sampled every centimetre, half red and half blue
+    u, v = np.meshgrid(np.arange(200) * 0.01, np.arange(200) * 0.01)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.stack([u, v, np.zeros_like(u)], -1).reshape(-1, 3)))
+    cloud.colors = o3d.utility.Vector3dVector(np.where((u < 1.0).reshape(-1, 1), [1.0, 0, 0], [0, 0, 1.0]))
+    thin = thin_point_cloud(cloud, 5000, spacing=0.01)
+    points = np.asarray(thin.points)
+    assert 2000 < len(points) <= 5000  # a surface thins with the square of the grid cell
+    np.testing.assert_allclose(points.min(0)[:2], [0, 0], atol=0.03)
+    np.testing.assert_allclose(points.max(0)[:2], [1.99, 1.99], atol=0.03)
+    assert abs(np.asarray(thin.colors)[:, 0].mean() - 0.5) < 0.05  # colours averaged per cell, both halves kept
+    assert thin_point_cloud(thin, 5000, spacing=0.03) is thin
+
+
+def test_map_size_option():
+    assert parse_map_size("full") == FULL and parse_map_size("2,000") == 2000 and parse_map_size("150") == 150
+    for bad in ("0", "-5", "lots"):
+        with pytest.raises(argparse.ArgumentTypeError, match="or full"):
+            parse_map_size(bad)
 
 
 def test_reconstruction_metrics_against_hand_computed_values():

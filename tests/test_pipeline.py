@@ -13,6 +13,7 @@ import yaml
 from slam_prior.datasets import open_dataset
 from slam_prior.evaluation.reconstruction import reconstruction_metrics
 from slam_prior.io.trajectory import read_kitti
+from slam_prior.map_size import FULL
 from slam_prior.pipeline import PipelineOptions, run_pipeline
 from slam_prior.slam import SlamConfig
 from slam_prior.synthetic import make_sequence, write_kitti_layout
@@ -139,8 +140,8 @@ def test_ground_truth_at_some_frames_is_evaluated_at_those(sequence_dir, tmp_pat
 def test_room_map_from_the_corrected_prior_beats_the_ba_depth(tmp_path):
     root = write_kitti_layout(make_sequence("indoor", frames=20, seed=5), tmp_path / "room", progress=False)
     fscore = {}
-    for source, triangles in (("prior", None), ("ba", 3000)):
-        result = run_pipeline(open_dataset(root, kind="kitti"), options(map_depth=source, mesh_triangles=triangles),
+    for source, triangles in (("prior", FULL), ("ba", 3000)):
+        result = run_pipeline(open_dataset(root, kind="kitti"), options(map_depth=source, map_size=triangles),
                               tmp_path / source)
         fscore[source] = result.metrics["reconstruction"]["fscore"]  # of the full mesh
     assert len(o3d.io.read_triangle_mesh(str(tmp_path / "ba" / "map_mesh.ply")).triangles) <= 3000

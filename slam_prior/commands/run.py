@@ -14,13 +14,14 @@ from slam_prior.commands.dataset_args import (
 )
 from slam_prior.commands.prior_args import add_prior_size_argument
 from slam_prior.errors import SlamPriorError
+from slam_prior.map_size import DEFAULT_MAP_SIZE, parse_map_size
 
 HELP = "run the metric-prior SLAM pipeline on an image sequence or video"
 
 
 # option -> (key of a run's config.yaml, default): the command line wins, then a replayed run, then the default
 RUN_OPTIONS = {"prior": ("prior", "none"), "seed": ("seed", 0), "map": ("map", True), "voxel": ("voxel_size", None),
-               "map_depth": ("map_depth", "prior"), "mesh_triangles": ("mesh_triangles", None),
+               "map_depth": ("map_depth", "prior"), "map_size": ("map_size", DEFAULT_MAP_SIZE),
                "prefetch": ("prefetch", True), "device": ("device", "cpu"),
                "precision": ("precision", "auto"), "prior_frames": ("prior_frames", "keyframes"),
                "rolling_shutter": ("rolling_shutter", None), "prior_size": ("prior_size", None)}
@@ -80,8 +81,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "the BA depth; the default when there is a prior), multiview (the same, with a noisy "
                              "keyframe prior refined by a photometric sweep against its neighbours: more accurate "
                              "maps from a noisy prior, ~0.5 s a keyframe) or ba (the BA depth, 1/8 resolution)")
-    output.add_argument("--mesh-triangles", type=int, metavar="N",
-                        help="decimate map_mesh.ply to at most N triangles (quadric error); map_points.ply keeps all")
+    output.add_argument("--map-size", type=parse_map_size, metavar="N|full",
+                        help=f"at most N triangles in map_mesh.ply (quadric error) and N points in map_points.ply "
+                             f"(default {DEFAULT_MAP_SIZE:,}; full: every one, ~1 GB each for a 5 km drive)")
     output.add_argument("--voxel", type=float, help="TSDF voxel size in metres (default: from the depths)")
     output.add_argument("--viewer", default="none",
                         help="none, rerun (spawn a viewer), rerun:FILE.rrd (save a recording) or "
@@ -135,8 +137,6 @@ def run(args: argparse.Namespace) -> int:
     config = resolve_options(args)
     if args.path is None:
         raise SlamPriorError("give the sequence PATH, or --config RUN/config.yaml to replay a run")
-    if args.mesh_triangles is not None and args.mesh_triangles < 1:
-        raise SlamPriorError(f"--mesh-triangles must be at least 1, got {args.mesh_triangles}")
     dataset = open_dataset_from_args(args)
     print(dataset.describe())
     if args.out is None:
@@ -153,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
                               voxel_size=args.voxel, viewer=args.viewer, device=args.device, precision=args.precision,
                               prior_frames=args.prior_frames, prior_size=args.prior_size,
                               prefetch=args.prefetch, map_depth=args.map_depth,
-                              mesh_triangles=args.mesh_triangles, rolling_shutter=readout)
+                              map_size=args.map_size, rolling_shutter=readout)
     result = run_pipeline(dataset, options, args.out,
                           extra_settings={"dataset": dataset_settings(args), "prefetch": options.prefetch,
                                           "device": options.device,

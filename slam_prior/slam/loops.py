@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from slam_prior.camera import pixel_coordinates
 from slam_prior.geometry import lie
 from slam_prior.geometry.projective import reproject
 from slam_prior.geometry.rotation import rotation_angle_deg
@@ -162,16 +161,22 @@ class LoopCloser:
         flow = frame_distance(b, self.graph.intrinsics, [k] * len(chosen), chosen.tolist()).numpy()
         return [int(j) for j, f in zip(chosen, flow, strict=True) if f < o.max_flow]
 
-    def _matches(self, j: int, k: int, same_place: bool) -> tuple[torch.Tensor, torch.Tensor]:
-        """Dense matches j -> k and k -> j (targets (2, h, w, 2), weights): seeded by the current estimate, or, with
-        `same_place`, by no motion at all, for a drift too large for the estimate's seed to lead the matcher."""
-        if not same_place:
-            return self.graph.correspondences(torch.tensor([j, k]), torch.tensor([k, j]))
+    def _matches(self, j: int, k: int, T_k: torch.Tensor, T_j: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Dense matches j -> k and k -> j (targets (2, h, w, 2), weights), the first seeded by keyframe j's depth
+        seen from pose T_k, the second by k's depth seen from T_j (the estimate's poses; or the other keyframe's
+        own pose: "the same place", for a drift the estimate's seed cannot lead the matcher through; or the fits)."""
         b = self.graph.buffer
-        grid = pixel_coordinates(b.height, b.width, np.float32)
-        t_jk, w_jk, t_kj, w_kj = self.graph.source.match_both(b.features[j], b.features[k], grid, grid)
+        seeds = [self._seed(j, T_k), self._seed(k, T_j)]
+        t_jk, w_jk, t_kj, w_kj = self.graph.source.match_both(b.features[j], b.features[k], *seeds)
         return (torch.from_numpy(np.stack([t_jk, t_kj]).astype(np.float32)),
                 torch.from_numpy(np.stack([w_jk, w_kj]).astype(np.float32)))
+
+    def _seed(self, a: int, T: torch.Tensor) -> np.ndarray:
+        """Where keyframe a's pixels land in a camera at pose T (h, w, 2; NaN where its depth says nothing)."""
+        b = self.graph.buffer
+        rep = reproject(torch.stack([b.poses[a], T.to(b.poses.dtype)]), b.disps[a][None].expand(2, -1, -1),
+                        self.graph.intrinsics, torch.tensor([0]), torch.tensor([1]))
+        return torch.where(rep.valid[0, ..., None], rep.coords[0], float("nan")).numpy()
 
     def _fit(self, a: int, c: int, target: torch.Tensor, weight: torch.Tensor,
              guess: torch.Tensor) -> tuple[torch.Tensor, float]:
@@ -189,10 +194,13 @@ class LoopCloser:
     def _verify(self, j: int, k: int) -> Loop | None:
         o, b = self.options, self.graph.buffer
         best = None
-        for same_place in (False, True):  # the estimate's guess, then "the same place" (matches, pose guesses)
-            targets, weights = self._matches(j, k, same_place)
-            pose_k, share_jk = self._fit(j, k, targets[0], weights[0], b.poses[j] if same_place else b.poses[k])
-            pose_j, share_kj = self._fit(k, j, targets[1], weights[1], b.poses[k] if same_place else b.poses[j])
+        # the estimate's guess, then "the same place"; the better of the two matched again under its fits
+        for guess in ("estimate", "same place", "fits"):
+            T_k, T_j = {"estimate": (b.poses[k], b.poses[j]), "same place": (b.poses[j], b.poses[k])}.get(
+                guess) or (best[0], best[2])
+            targets, weights = self._matches(j, k, T_k, T_j)
+            pose_k, share_jk = self._fit(j, k, targets[0], weights[0], T_k)
+            pose_j, share_kj = self._fit(k, j, targets[1], weights[1], T_j)
             if best is None or min(share_jk, share_kj) > min(best[1], best[3]):
                 best = pose_k, share_jk, pose_j, share_kj
         pose_k, share_jk, pose_j, share_kj = best
@@ -214,8 +222,8 @@ class LoopCloser:
         if reasons:
             logger.debug("loop candidate frames %d-%d rejected: %s", *frames, "; ".join(reasons))
             return None
-        logger.info("loop closed: frame %d back at frame %d (%.0f m of path; corrected by %.2f m, %.1f°)",
-                    frames[1], frames[0], path, moved_m, moved_deg)
+        logger.info("loop closed: frame %d back at frame %d (%.0f m of path; corrected by %.2f m, %.1f°; inliers "
+                    "%.0f / %.0f %%)", frames[1], frames[0], path, moved_m, moved_deg, 100 * share_jk, 100 * share_kj)
         return Loop(j, k, fitted)
 
     def _close(self, loop: Loop, start: int) -> None:
