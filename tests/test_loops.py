@@ -1,10 +1,12 @@
 """Loop closure (slam/loops.py) on keyframes of the analytic street: a drifted return to an old keyframe is
 verified and corrected by the pose graph, its edges kept for the global BA; a candidate that only the drifted
-estimate puts near an old keyframe is rejected; without a metric scale nothing is tried."""
+estimate puts near an old keyframe is rejected; a return beyond the search radius and a look-alike, by appearance;
+without a metric scale, a loop closed in Sim3."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from slam_scene import CAMERA, Street, pose
 
@@ -24,9 +26,10 @@ def _world_to_camera(T_wc: np.ndarray) -> torch.Tensor:
     return lie.from_matrix(torch.from_numpy(np.linalg.inv(T_wc)))
 
 
-def _buffer(second_pass_z: list[float], drift: np.ndarray, metric: bool = True) -> FactorGraph:
+def _buffer(second_pass_z: list[float], drift: np.ndarray, metric: bool = True, units: float = 1.0) -> FactorGraph:
     """Keyframes at z = 0, 1, … (first pass) and then at `second_pass_z` (truth), the latter placed by the
-    estimate with the error T_wc(estimate) = T_wc(truth) · `drift`; depths exact at the BA resolution."""
+    estimate with the error T_wc(estimate) = T_wc(truth) · `drift`; depths exact at the BA resolution. Without
+    `metric`, no prior, and the second pass drifted in scale: its depths and positions `units` times the truth."""
     street = Street(seed=4)
     source = DisFlow(DisFlowOptions(preset=0))
     buffer = KeyframeBuffer(BA_CAMERA.height, BA_CAMERA.width)
@@ -36,7 +39,10 @@ def _buffer(second_pass_z: list[float], drift: np.ndarray, metric: bool = True) 
         rgb, depth = street.render(T_wc, CAMERA)
         inverse, mass = mean_inverse_depth(depth.astype(np.float64), depth > 0, BA_CAMERA.size)
         disps = torch.from_numpy(np.where(mass > 0.5, inverse, 0.02))
-        estimate = T_wc @ drift if k >= FIRST_PASS else T_wc
+        estimate = T_wc @ drift if k >= FIRST_PASS else T_wc.copy()
+        if k >= FIRST_PASS:
+            estimate[:3, 3] *= units
+            disps = disps / units
         prior = disps if metric else None
         alpha = torch.full_like(disps, 1.0) if metric else None
         buffer.append(k, 0.1 * k, 0, source.features(rgb), _world_to_camera(estimate), disps, prior, alpha)
@@ -93,10 +99,25 @@ def test_a_return_that_only_the_estimate_makes_is_rejected():
     torch.testing.assert_close(b.poses, before)
 
 
-def test_without_a_metric_scale_no_loop_is_looked_for():
-    graph = _buffer([0.5, 1.5, 2.5], _drift(0.6, 0.0), metric=False)
+def test_without_a_metric_scale_a_loop_found_by_appearance_is_closed_in_sim3():
+    # a monocular run whose scale drifted by 1.5× before it came back: the poses cannot find the loop (their
+    # distances have no unit), appearance does; the pair's depths measure the scale and the Sim3 graph undoes it
+    units = 1.5
+    graph = _buffer([0.5, 1.5, 2.5], _drift(0.3, np.radians(1.0)), metric=False, units=units)
+    b = graph.buffer
+    k = b.count - 1
+    truth_disps = b.disps[k].clone() * units
     closer = LoopCloser(graph, LoopOptions(), BAOptions())
-    assert not closer.check(graph.buffer.count - 1) and closer.rejected == 0
+    assert not closer.check(k) and closer.rejected == 0  # no image indexed: no geometric search without a scale
+    closer = LoopCloser(graph, LoopOptions(), BAOptions())
+    _index_images(closer, graph)
+    assert closer.check(k)
+    (loop,) = closer.loops
+    assert loop.scale == pytest.approx(units, rel=0.03)
+    for n in range(FIRST_PASS, b.count):  # the whole second pass back in the first's units
+        assert np.linalg.norm(camera_centres(b.poses[n:n + 1])[0][0] - graph.truth[n][:3, 3]) < 0.15
+    valid = truth_disps > 0.03
+    assert float((b.disps[k][valid] / truth_disps[valid]).median()) == pytest.approx(1.0, abs=0.03)
 
 
 def _index_images(closer: LoopCloser, graph: FactorGraph, images: dict[int, np.ndarray] | None = None) -> None:

@@ -14,8 +14,10 @@ motion-only fit on each keyframe's depth, the two fits agreeing, a share of the 
 correction of the current estimate no larger than the drift the path between them can have built up (a false match
 on the repeated facades of a street asks for a jump; a loop is worth less than a false loop costs).
 
-Only runs whose scale is metric (a depth prior or a camera height) close loops: a monocular run drifts in scale,
-which an SE3 pose graph cannot spread (Sim3 is not built).
+A run whose scale is metric (a depth prior or a camera height) closes loops in SE3. A monocular run drifts in
+scale, so its loops are Sim3: the pair's scale ratio is measured from the two keyframes' depths at their matches, the
+pose graph is Sim3 and its result goes back to the buffer as SE3 poses with each keyframe's depths rescaled; its
+candidates come from appearance alone and its corrections are bounded in rotation only (its distances have no unit).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.graph import FactorGraph, frame_distance
 from slam_prior.slam.motion_filter import matched_pixels
 from slam_prior.slam.places import PlaceIndex
-from slam_prior.slam.pose_graph import RelativePoses, optimise_pose_graph, relative_poses
+from slam_prior.slam.pose_graph import RelativePoses, optimise_pose_graph, relative_poses, sim3_of
 from slam_prior.slam.pose_only import refine_pose
 
 logger = logging.getLogger(__name__)
@@ -62,7 +64,8 @@ class LoopOptions:
     min_similarity: float = 0.4  # of two keyframes' bags of words (inner product of unit tf-idf vectors; on the
     # synthetic drives, eval/results/place_recognition.md: look-alike facades reach 0.3-0.5, revisits 0.4-0.9)
     consistency: int = 4  # keyframes: an appearance candidate needs one of the previous keyframe's within this
-    odometry_sigma: tuple[float, float] = (0.05, 0.005)  # m, rad: of the keyframe-to-keyframe poses in the graph
+    odometry_sigma: tuple[float, float, float] = (0.05, 0.005, 0.01)  # m, rad, log scale: of the keyframe-to-
+    # keyframe poses in the graph (the scale in Sim3 only)
     loop_weight: float = 10.0  # information of a loop edge relative to an odometry edge
 
 
@@ -70,7 +73,8 @@ class LoopOptions:
 class Loop:
     old: int  # buffer indices
     new: int
-    relative: torch.Tensor  # (7,) measured G = T_new · T_old⁻¹
+    relative: torch.Tensor  # (7,) measured G = T_new · T_old⁻¹, in the old keyframe's units
+    scale: float | None = None  # the new keyframe's depth units per unit of the old one's (None: metric, SE3)
 
 
 def camera_centres(poses: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
@@ -109,11 +113,12 @@ class LoopCloser:
         """Look for a loop of keyframe k; close it and return True when one is accepted."""
         o, b = self.options, self.graph.buffer
         start = b.segment_start(k)
-        if k < self._quiet_until or k - start <= o.min_gap or not b.constrains_scale(start, k):
+        if k < self._quiet_until or k - start <= o.min_gap:
             return False
-        candidates = self._candidates(k, start)
+        metric = b.constrains_scale(start, k)
+        candidates = self._candidates(k, start, metric)
         for j in candidates:
-            loop = self._verify(j, k)
+            loop = self._verify(j, k, metric)
             if loop is None:
                 self.rejected += 1
                 continue
@@ -124,14 +129,14 @@ class LoopCloser:
             self._quiet_until = k + o.retry
         return False
 
-    def _candidates(self, k: int, start: int) -> list[int]:
-        """Geometric candidates, closest first, then appearance candidates, most similar first."""
-        geometric = self._near(k, start)
-        return geometric + [j for j in self._look_alikes(k) if j not in geometric]
+    def _candidates(self, k: int, start: int, metric: bool) -> list[int]:
+        """Geometric candidates (metric runs), closest first, then the appearance candidate."""
+        geometric = self._near(k, start) if metric else []
+        return geometric + [j for j in self._look_alikes(k, metric) if j not in geometric]
 
-    def _look_alikes(self, k: int) -> list[int]:
+    def _look_alikes(self, k: int, metric: bool = True) -> list[int]:
         """The most similar older keyframe when similar enough, beside one of the previous keyframe's most similar,
-        and no farther under the estimate than the path between them can have drifted."""
+        and, in a metric run, no farther under the estimate than the path between them can have drifted."""
         o, b = self.options, self.graph.buffer
         hits = self._similar.get(k, [])
         if not hits or hits[0][1] < o.min_similarity:
@@ -139,6 +144,8 @@ class LoopCloser:
         j = hits[0][0]
         if not any(abs(j - i) <= o.consistency for i, _ in self._similar.get(k - 1, [])):
             return []
+        if not metric:
+            return [j]
         centres, _ = camera_centres(b.poses[torch.tensor([j, k])])
         return [j] if np.linalg.norm(centres[1] - centres[0]) <= self._drift_bound(j, k)[0] else []
 
@@ -179,9 +186,10 @@ class LoopCloser:
         return torch.where(rep.valid[0, ..., None], rep.coords[0], float("nan")).numpy()
 
     def _fit(self, a: int, c: int, target: torch.Tensor, weight: torch.Tensor,
-             guess: torch.Tensor) -> tuple[torch.Tensor, float]:
-        """Pose of keyframe c fitted from `guess` to keyframe a's depth and its matches in c, and the share of a's
-        pixels matched within `inlier_px` of that pose."""
+             guess: torch.Tensor) -> tuple[torch.Tensor, float, float]:
+        """Pose of keyframe c fitted from `guess` to keyframe a's depth and its matches in c, the share of a's
+        pixels matched within `inlier_px` of that pose, and c's depth units per unit of a's (the median ratio of
+        c's depth at the inliers' matches to their depth under the fit)."""
         b, intr = self.graph.buffer, self.graph.intrinsics
         target, weight = target.double(), weight.double()
         pose = refine_pose(b.poses[a], b.disps[a], intr, guess, target, weight, iterations=8, robust=self.ba)
@@ -189,9 +197,26 @@ class LoopCloser:
                         torch.tensor([0]), torch.tensor([1]))
         close = (rep.coords[0] - target).norm(dim=-1) < self.options.inlier_px
         inliers = close & rep.valid[0] & torch.from_numpy(matched_pixels(weight.numpy()))
-        return pose, float(inliers.double().mean())
+        return pose, float(inliers.double().mean()), self._depth_ratio(a, c, pose, target, inliers)
 
-    def _verify(self, j: int, k: int) -> Loop | None:
+    def _depth_ratio(self, a: int, c: int, pose: torch.Tensor, target: torch.Tensor, inliers: torch.Tensor) -> float:
+        b, (fx, fy, cx, cy) = self.graph.buffer, self.graph.intrinsics.tolist()
+        if not inliers.any():
+            return 1.0
+        M = lie.matrix(torch.stack([b.poses[a], pose]))
+        G = M[1] @ lie.invert_matrix(M[:1])[0]
+        h, w = b.disps[a].shape
+        v, u = torch.nonzero(inliers, as_tuple=True)
+        depth = 1.0 / b.disps[a][v, u].double()
+        X = torch.stack([(u - cx) / fx * depth, (v - cy) / fy * depth, depth], dim=-1)
+        z = (X @ G[:3, :3].T + G[:3, 3])[:, 2]
+        grid = target[v, u] / torch.tensor([(w - 1) / 2, (h - 1) / 2], dtype=target.dtype) - 1  # to [-1, 1]
+        disp_c = torch.nn.functional.grid_sample(b.disps[c][None, None].double(), grid[None, None].double(),
+                                                 align_corners=True)[0, 0, 0]
+        keep = (disp_c > 0) & (z > 0)
+        return float(torch.median(1.0 / (disp_c[keep] * z[keep]))) if keep.any() else 1.0
+
+    def _verify(self, j: int, k: int, metric: bool = True) -> Loop | None:
         o, b = self.options, self.graph.buffer
         best = None
         # the estimate's guess, then "the same place"; the better of the two matched again under its fits
@@ -199,13 +224,15 @@ class LoopCloser:
             T_k, T_j = {"estimate": (b.poses[k], b.poses[j]), "same place": (b.poses[j], b.poses[k])}.get(
                 guess) or (best[0], best[2])
             targets, weights = self._matches(j, k, T_k, T_j)
-            pose_k, share_jk = self._fit(j, k, targets[0], weights[0], T_k)
-            pose_j, share_kj = self._fit(k, j, targets[1], weights[1], T_j)
+            pose_k, share_jk, scale = self._fit(j, k, targets[0], weights[0], T_k)
+            pose_j, share_kj, _ = self._fit(k, j, targets[1], weights[1], T_j)
             if best is None or min(share_jk, share_kj) > min(best[1], best[3]):
-                best = pose_k, share_jk, pose_j, share_kj
-        pose_k, share_jk, pose_j, share_kj = best
+                best = pose_k, share_jk, pose_j, share_kj, scale
+        pose_k, share_jk, pose_j, share_kj, scale = best
         fitted = relative_poses(torch.stack([b.poses[j], pose_k]), torch.tensor([0]), torch.tensor([1]))[0]
         reverse = relative_poses(torch.stack([pose_j, b.poses[k]]), torch.tensor([0]), torch.tensor([1]))[0]
+        if not metric:
+            reverse[:3] /= scale  # in the old keyframe's units, as `fitted`
         current = relative_poses(b.poses, torch.tensor([j]), torch.tensor([k]))[0]
         agree_m, agree_deg = _difference(fitted, reverse)
         moved_m, moved_deg = _difference(fitted, current)
@@ -216,43 +243,62 @@ class LoopCloser:
             reasons.append(f"inliers {100 * share_jk:.0f} / {100 * share_kj:.0f} %")
         if agree_m > o.agreement_m + 0.05 * float(fitted[:3].norm()) or agree_deg > o.agreement_deg:
             reasons.append(f"the two fits differ by {agree_m:.2f} m, {agree_deg:.1f}°")
-        if moved_m > bound_m or moved_deg > bound_deg:
+        if (metric and moved_m > bound_m) or moved_deg > bound_deg:
             reasons.append(f"a correction of {moved_m:.2f} m, {moved_deg:.1f}° after {path:.0f} m")
         frames = b.frame_index[j], b.frame_index[k]
         if reasons:
             logger.debug("loop candidate frames %d-%d rejected: %s", *frames, "; ".join(reasons))
             return None
-        logger.info("loop closed: frame %d back at frame %d (%.0f m of path; corrected by %.2f m, %.1f°; inliers "
-                    "%.0f / %.0f %%)", frames[1], frames[0], path, moved_m, moved_deg, 100 * share_jk, 100 * share_kj)
-        return Loop(j, k, fitted)
+        logger.info("loop closed: frame %d back at frame %d (%.0f m of path; corrected by %.2f m, %.1f°%s; inliers "
+                    "%.0f / %.0f %%)", frames[1], frames[0], path, moved_m, moved_deg,
+                    "" if metric else f"; scale {scale:.3f}", 100 * share_jk, 100 * share_kj)
+        return Loop(j, k, fitted, None if metric else scale)
 
     def _close(self, loop: Loop, start: int) -> None:
-        """Pose graph over the segment's keyframes up to the loop (those up to its old end held), then the pair's
-        edges in the factor graph, matched again under the corrected poses."""
+        """Pose graph over the segment's keyframes up to the loop (those up to its old end held; Sim3 when a loop
+        of the segment measured a scale), then the pair's edges in the factor graph, matched again under the
+        corrected poses."""
         o, b = self.options, self.graph.buffer
         self.loops.append(loop)
         idx = torch.arange(start, loop.new + 1)
-        poses = b.poses[idx]
-        ii = torch.cat([torch.arange(len(idx) - step) for step in (1, 2)])
-        jj = torch.cat([torch.arange(step, len(idx)) for step in (1, 2)])
         loops = [x for x in self.loops if x.old >= start]
-        ii = torch.cat([ii, torch.tensor([x.old - start for x in loops])])
-        jj = torch.cat([jj, torch.tensor([x.new - start for x in loops])])
-        measured = torch.cat([relative_poses(poses, ii[: len(ii) - len(loops)], jj[: len(jj) - len(loops)]),
-                              torch.stack([x.relative for x in loops])])
-        sigma_t, sigma_r = o.odometry_sigma
-        odometry = torch.diag(torch.tensor([sigma_t ** -2] * 3 + [sigma_r ** -2] * 3, dtype=torch.float64))
-        information = odometry.expand(len(ii), 6, 6).clone()
-        information[len(ii) - len(loops):] *= o.loop_weight
-        fixed = idx <= loop.old
-        b.poses[idx] = optimise_pose_graph(poses, RelativePoses(ii, jj, measured, information), fixed)
-        self.corrections.append((camera_centres(poses)[0], camera_centres(b.poses[idx])[0]))
+        sim3 = any(x.scale is not None for x in loops)
+        poses = sim3_of(b.poses[idx]) if sim3 else b.poses[idx]
+        ii = torch.cat([torch.arange(len(idx) - step) for step in (1, 2)] + [torch.tensor([x.old for x in loops])])
+        jj = torch.cat([torch.arange(step, len(idx)) for step in (1, 2)] + [torch.tensor([x.new for x in loops])])
+        ii[len(ii) - len(loops):] -= start
+        jj[len(jj) - len(loops):] -= start
+        odometry = len(ii) - len(loops)
+        closures = torch.stack([_loop_measurement(x, sim3) for x in loops])
+        measured = torch.cat([relative_poses(poses, ii[:odometry], jj[:odometry]), closures])
+        sigma_t, sigma_r, sigma_s = o.odometry_sigma
+        sigmas = [sigma_t] * 3 + [sigma_r] * 3 + ([sigma_s] if sim3 else [])
+        information = torch.diag(torch.tensor(sigmas, dtype=torch.float64) ** -2).expand(len(ii), -1, -1).clone()
+        information[odometry:] *= o.loop_weight
+        before = camera_centres(b.poses[idx])[0]
+        closed = optimise_pose_graph(poses, RelativePoses(ii, jj, measured, information), idx <= loop.old)
+        if sim3:  # X ↦ s·R·X + t: the pose (R, t / s) in the world's units, the depths divided by s
+            scales = closed[:, 7]
+            closed = torch.cat([closed[:, :3] / scales[:, None], closed[:, 3:7]], dim=1)
+            b.disps[idx] *= scales[:, None, None].to(b.disps.dtype)
+        b.poses[idx] = closed.to(b.poses.dtype)
+        self.corrections.append((before, camera_centres(b.poses[idx])[0]))
         self.graph.add_retired([(loop.old, loop.new), (loop.new, loop.old)])
 
     def summary(self) -> dict:
         b = self.graph.buffer
         return {"accepted": len(self.loops), "rejected": self.rejected,
                 "pairs": [[b.frame_index[x.old], b.frame_index[x.new]] for x in self.loops]}
+
+
+def _loop_measurement(loop: Loop, sim3: bool) -> torch.Tensor:
+    """A loop's measured G = T_new · T_old⁻¹ in SE3 (7,) or Sim3 (8,): s·(R·X + t) for a scale ratio s."""
+    if not sim3:
+        return loop.relative
+    s = 1.0 if loop.scale is None else loop.scale
+    scaled = loop.relative.clone()
+    scaled[:3] *= s
+    return sim3_of(scaled[None], torch.tensor([s]))[0]
 
 
 def _difference(A: torch.Tensor, B: torch.Tensor) -> tuple[float, float]:
