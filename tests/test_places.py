@@ -52,3 +52,15 @@ def test_a_place_seen_again_is_the_most_similar_and_searches_keep_to_their_range
     assert index.query(len(zs), 3, 2, 3) == []
     with pytest.raises(ValueError, match="added after"):
         index.add(len(zs) + 2, street.render(pose(0.0, 0.0))[0])
+
+
+def test_features_of_two_views_of_a_place_match_where_they_should():
+    street = Street(seed=7)
+    index = PlaceIndex()
+    index.add(0, street.render(pose(0.0, 10.0))[0])
+    index.add(1, street.render(pose(0.0, 10.0))[0])
+    a, b = index.matches(0, 1)
+    assert len(a) > 100 and np.allclose(a, b)  # the same image: every feature its own match
+    index.add(2, np.ascontiguousarray(street.render(pose(0.0, 10.0))[0][:, ::-1]))  # mirrored: another view
+    a, b = index.matches(0, 2)
+    assert np.mean(np.linalg.norm(a - b, axis=1) < 2.0) < 0.2  # its matches do not stay in place

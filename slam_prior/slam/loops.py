@@ -12,7 +12,11 @@ A candidate is accepted when the dense matches of the pair, both directions (see
 motion at all for a drift the estimate's seed cannot lead the matcher through), give one relative pose: a
 motion-only fit on each keyframe's depth, the two fits agreeing, a share of the pixels consistent with them, and a
 correction of the current estimate no larger than the drift the path between them can have built up (a false match
-on the repeated facades of a street asks for a jump; a loop is worth less than a false loop costs).
+on the repeated facades of a street asks for a jump; a loop is worth less than a false loop costs). The keyframes'
+ORB features must agree too: of their mutual nearest descriptors, a share must fit one pose of the new keyframe on
+the old one's depth (RANSAC PnP). Dense flow alone lets a street of repeated facades and an identical road
+layout pass (the same texture at the same place in the image matches under no motion); distinct features placed
+by their depth do not.
 
 A run whose scale is metric (a depth prior or a camera height) closes loops in SE3. A monocular run drifts in
 scale, so its loops are Sim3: the pair's scale ratio is measured from the two keyframes' depths at their matches, the
@@ -25,6 +29,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import torch
 
@@ -64,6 +69,10 @@ class LoopOptions:
     min_similarity: float = 0.4  # of two keyframes' bags of words (inner product of unit tf-idf vectors; on the
     # synthetic drives, eval/results/place_recognition.md: look-alike facades reach 0.3-0.5, revisits 0.4-0.9)
     consistency: int = 4  # keyframes: an appearance candidate needs one of the previous keyframe's within this
+    feature_px: float = 0.5  # BA px: an ORB match fits a PnP pose within this (4 px at the working resolution)
+    min_feature_share: float = 0.35  # of the pair's ORB matches that fit one pose (the synthetic drives' true
+    # loops: 46-48 %; look-alike streets 60-250 m apart: 6-27 %, measured on their true depths at BA resolution)
+    min_feature_inliers: int = 30
     odometry_sigma: tuple[float, float, float] = (0.05, 0.005, 0.01)  # m, rad, log scale: of the keyframe-to-
     # keyframe poses in the graph (the scale in Sim3 only)
     loop_weight: float = 10.0  # information of a loop edge relative to an odometry edge
@@ -98,6 +107,7 @@ class LoopCloser:
         # world frame (taken by a live view: SlamSystem.take_new_loops)
         self._quiet_until = -1
         self.places = PlaceIndex() if options.appearance else None
+        self._image_scale = 1.0  # image pixels per BA pixel of the indexed keyframes
         self._similar: dict[int, list[tuple[int, float]]] = {}  # keyframe -> its most similar older keyframes
 
     def add_image(self, k: int, rgb: np.ndarray) -> None:
@@ -106,6 +116,7 @@ class LoopCloser:
             return
         o = self.options
         self.places.add(k, rgb)
+        self._image_scale = rgb.shape[1] / self.graph.buffer.width
         self._similar[k] = self.places.query(k, self.graph.buffer.segment_start(k), k - o.min_gap, o.similar)
         self._similar.pop(k - 2, None)
 
@@ -199,6 +210,30 @@ class LoopCloser:
         inliers = close & rep.valid[0] & torch.from_numpy(matched_pixels(weight.numpy()))
         return pose, float(inliers.double().mean()), self._depth_ratio(a, c, pose, target, inliers)
 
+    def _feature_inliers(self, j: int, k: int) -> tuple[int | None, float]:
+        """ORB matches of keyframes j and k that one pose of k fits on j's depth (RANSAC PnP, OpenCV), and their
+        share of the matches; (None, 0) when the keyframes were not indexed."""
+        b = self.graph.buffer
+        if self.places is None or max(j, k) >= len(self.places.keypoints):
+            return None, 0.0
+        p_j, p_k = ((p + 0.5) / self._image_scale - 0.5 for p in self.places.matches(j, k))  # pixel centres
+        if len(p_j) < 6:
+            return 0, 0.0
+        fx, fy, cx, cy = self.graph.intrinsics.tolist()
+        cells = np.clip(np.round(p_j).astype(int), 0, [b.width - 1, b.height - 1])
+        disp = b.disps[j].numpy()[cells[:, 1], cells[:, 0]]
+        near = disp > 0
+        if near.sum() < 6:
+            return 0, 0.0
+        z = 1.0 / disp[near]
+        X = np.stack([(p_j[near, 0] - cx) / fx * z, (p_j[near, 1] - cy) / fy * z, z], axis=1)
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        found, _, _, inliers = cv2.solvePnPRansac(X, p_k[near].astype(np.float64), K, None, iterationsCount=200,
+                                                  reprojectionError=self.options.feature_px,
+                                                  flags=cv2.SOLVEPNP_EPNP)
+        count = len(inliers) if found and inliers is not None else 0
+        return count, count / len(p_j)
+
     def _depth_ratio(self, a: int, c: int, pose: torch.Tensor, target: torch.Tensor, inliers: torch.Tensor) -> float:
         b, (fx, fy, cx, cy) = self.graph.buffer, self.graph.intrinsics.tolist()
         if not inliers.any():
@@ -239,6 +274,9 @@ class LoopCloser:
         path = _path_length(b.poses[j : k + 1])
         bound_m, bound_deg = self._drift_bound(j, k)
         reasons = []
+        features, feature_share = self._feature_inliers(j, k)
+        if features is not None and (feature_share < o.min_feature_share or features < o.min_feature_inliers):
+            reasons.append(f"{features} ORB matches ({100 * feature_share:.0f} %) fit one pose")
         if min(share_jk, share_kj) < o.min_inliers:
             reasons.append(f"inliers {100 * share_jk:.0f} / {100 * share_kj:.0f} %")
         if agree_m > o.agreement_m + 0.05 * float(fitted[:3].norm()) or agree_deg > o.agreement_deg:
@@ -249,9 +287,10 @@ class LoopCloser:
         if reasons:
             logger.debug("loop candidate frames %d-%d rejected: %s", *frames, "; ".join(reasons))
             return None
+        orb = "" if features is None else f"; {features} ORB matches fit one pose, {100 * feature_share:.0f} %"
         logger.info("loop closed: frame %d back at frame %d (%.0f m of path; corrected by %.2f m, %.1f°%s; inliers "
-                    "%.0f / %.0f %%)", frames[1], frames[0], path, moved_m, moved_deg,
-                    "" if metric else f"; scale {scale:.3f}", 100 * share_jk, 100 * share_kj)
+                    "%.0f / %.0f %%%s)", frames[1], frames[0], path, moved_m, moved_deg,
+                    "" if metric else f"; scale {scale:.3f}", 100 * share_jk, 100 * share_kj, orb)
         return Loop(j, k, fitted, None if metric else scale)
 
     def _close(self, loop: Loop, start: int) -> None:

@@ -5,6 +5,7 @@ A keyframe's vector is the tf-idf histogram of its ORB descriptors (OpenCV), eac
 nearest word (Hamming distance) of a vocabulary learned on the synthetic world (eval/train_place_vocabulary.py,
 shipped in slam_prior/assets/place_vocabulary.npz), L2-normalised; the similarity of two keyframes is the inner
 product of their vectors (1: the same words in the same proportions), searched with faiss's exact flat index.
+The keypoints and descriptors stay with the index, for matching two keyframes feature by feature.
 """
 
 from __future__ import annotations
@@ -57,11 +58,18 @@ def nearest_binary(descriptors: np.ndarray, words: np.ndarray) -> np.ndarray:
     return np.argmin(distance, axis=1)
 
 
+def orb_features(gray: np.ndarray, features: int = 500) -> tuple[np.ndarray, np.ndarray]:
+    """ORB keypoints (N, 2) float32 (x, y pixels) and descriptors (N, 32) uint8 of a grey image (uint8),
+    N ≤ `features`."""
+    keypoints, descriptors = cv2.ORB_create(nfeatures=features).detectAndCompute(gray, None)
+    if descriptors is None:
+        return np.zeros((0, 2), np.float32), np.zeros((0, 32), np.uint8)
+    return np.array([k.pt for k in keypoints], np.float32), descriptors
+
+
 def orb_descriptors(gray: np.ndarray, features: int = 500) -> np.ndarray:
     """ORB descriptors (N, 32) uint8 of a grey image (uint8), N ≤ `features`."""
-    orb = cv2.ORB_create(nfeatures=features)
-    _, descriptors = orb.detectAndCompute(gray, None)
-    return np.zeros((0, 32), np.uint8) if descriptors is None else descriptors
+    return orb_features(gray, features)[1]
 
 
 def bag_of_words(words: np.ndarray, vocabulary: Vocabulary) -> np.ndarray:
@@ -79,17 +87,23 @@ class PlaceIndex:
         self.vocabulary = vocabulary or Vocabulary.load()
         self.features = features
         self.index = faiss.IndexFlatIP(len(self.vocabulary.idf))
-
-    def describe(self, rgb: np.ndarray) -> np.ndarray:
-        """Unit tf-idf vector (K,) of an RGB image (H, W, 3) uint8."""
-        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-        return bag_of_words(self.vocabulary.quantise(orb_descriptors(gray, self.features)), self.vocabulary)
+        self.keypoints: list[np.ndarray] = []  # per keyframe (N, 2) image pixels
+        self.descriptors: list[np.ndarray] = []  # per keyframe (N, 32)
 
     def add(self, key: int, rgb: np.ndarray) -> None:
-        """Index keyframe `key`, which must be the next buffer index."""
+        """Index keyframe `key` (an RGB image (H, W, 3) uint8), which must be the next buffer index."""
         if key != self.index.ntotal:
             raise ValueError(f"place index: keyframe {key} added after {self.index.ntotal - 1}")
-        self.index.add(self.describe(rgb)[None])
+        keypoints, descriptors = orb_features(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), self.features)
+        self.index.add(bag_of_words(self.vocabulary.quantise(descriptors), self.vocabulary)[None])
+        self.keypoints.append(keypoints)
+        self.descriptors.append(descriptors)
+
+    def matches(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Keypoints (M, 2) of keyframe a and of keyframe b whose descriptors are each other's nearest (Hamming)."""
+        found = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(self.descriptors[a], self.descriptors[b])
+        return (self.keypoints[a][[m.queryIdx for m in found]].reshape(-1, 2),
+                self.keypoints[b][[m.trainIdx for m in found]].reshape(-1, 2))
 
     def similarity(self, a: int, b: int) -> float:
         """Inner product of two indexed keyframes' vectors."""
