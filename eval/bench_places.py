@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     o = LoopOptions()
     text = markdown_header("Place recognition on synthetic drives", script_command("eval/bench_places.py", argv))
-    text += (f"Every {args.stride}-th frame a keyframe; queries against keyframes at least {o.min_gap} back; true: "
+    text += (f"One keyframe every {args.stride} frames; queries against keyframes at least {o.min_gap} back; true: "
              f"within {TRUE_LOOP_M:.0f} m and {TRUE_LOOP_DEG:.0f}° in the ground truth.\n\n"
              "| drive | keyframes | with a true revisit | filters | min similarity | retrievals | precision | "
              "recall |\n| --- | ---: | ---: | --- | ---: | ---: | ---: | ---: |\n")
