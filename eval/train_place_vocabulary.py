@@ -16,7 +16,7 @@ import cv2
 import faiss
 import numpy as np
 
-from slam_prior.slam.places import Vocabulary, nearest_binary, orb_descriptors, unpack_bits
+from slam_prior.slam.places import Vocabulary, nearest_binary, orb_features, unpack_bits
 
 SP = str(Path(sys.executable).with_name("slam-prior"))
 SEQUENCES = [("driving", 201, 400), ("driving", 202, 400), ("driving", 203, 400), ("indoor", 201, 300),
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("slam_prior/assets/place_vocabulary.npz"))
     args = parser.parse_args(argv)
     images = training_images(args.data, args.stride)
-    per_image = [orb_descriptors(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)) for p in images]
+    per_image = [orb_features(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE))[1] for p in images]
     descriptors = np.concatenate(per_image)
     print(f"{len(images)} images, {len(descriptors)} descriptors")
     kmeans = faiss.Kmeans(256, args.words, niter=25, seed=1, verbose=False)

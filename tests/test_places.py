@@ -47,7 +47,8 @@ def test_a_place_seen_again_is_the_most_similar_and_searches_keep_to_their_range
     index.add(len(zs), street.render(pose(0.4, 12.3, yaw=0.03))[0])  # back at z = 12 m, a little aside
     (best, score), *others = index.query(len(zs), 0, len(zs) - 1, 3)
     assert best == 2 and score > 0.3 and all(s < score for _, s in others)
-    assert index.similarity(2, 2) == pytest.approx(1.0, abs=1e-5)
+    ((itself, score),) = index.query(2, 2, 2, 1)
+    assert itself == 2 and score == pytest.approx(1.0, abs=1e-5)
     assert [k for k, _ in index.query(len(zs), 4, 5, 3)] in ([4, 5], [5, 4])  # only keyframes 4 and 5
     assert index.query(len(zs), 3, 2, 3) == []
     with pytest.raises(ValueError, match="added after"):

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from slam_prior.geometry import lie
-from slam_prior.geometry.projective import reproject
+from slam_prior.geometry.projective import backproject, reproject
 from slam_prior.geometry.rotation import rotation_angle_deg
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.graph import FactorGraph, frame_distance
@@ -197,10 +197,9 @@ class LoopCloser:
         return torch.where(rep.valid[0, ..., None], rep.coords[0], float("nan")).numpy()
 
     def _fit(self, a: int, c: int, target: torch.Tensor, weight: torch.Tensor,
-             guess: torch.Tensor) -> tuple[torch.Tensor, float, float]:
+             guess: torch.Tensor) -> tuple[torch.Tensor, float, torch.Tensor]:
         """Pose of keyframe c fitted from `guess` to keyframe a's depth and its matches in c, the share of a's
-        pixels matched within `inlier_px` of that pose, and c's depth units per unit of a's (the median ratio of
-        c's depth at the inliers' matches to their depth under the fit)."""
+        pixels matched within `inlier_px` of that pose, and those pixels (h, w) bool."""
         b, intr = self.graph.buffer, self.graph.intrinsics
         target, weight = target.double(), weight.double()
         pose = refine_pose(b.poses[a], b.disps[a], intr, guess, target, weight, iterations=8, robust=self.ba)
@@ -208,7 +207,7 @@ class LoopCloser:
                         torch.tensor([0]), torch.tensor([1]))
         close = (rep.coords[0] - target).norm(dim=-1) < self.options.inlier_px
         inliers = close & rep.valid[0] & torch.from_numpy(matched_pixels(weight.numpy()))
-        return pose, float(inliers.double().mean()), self._depth_ratio(a, c, pose, target, inliers)
+        return pose, float(inliers.double().mean()), inliers
 
     def _feature_inliers(self, j: int, k: int) -> tuple[int | None, float]:
         """ORB matches of keyframes j and k that one pose of k fits on j's depth (RANSAC PnP, OpenCV), and their
@@ -235,16 +234,17 @@ class LoopCloser:
         return count, count / len(p_j)
 
     def _depth_ratio(self, a: int, c: int, pose: torch.Tensor, target: torch.Tensor, inliers: torch.Tensor) -> float:
-        b, (fx, fy, cx, cy) = self.graph.buffer, self.graph.intrinsics.tolist()
+        """Keyframe c's depth units per unit of a's: the median ratio of c's depth at the `inliers`' matches
+        (`target`) to their depth under c's fitted `pose` (1 without inliers)."""
+        b = self.graph.buffer
         if not inliers.any():
             return 1.0
         M = lie.matrix(torch.stack([b.poses[a], pose]))
         G = M[1] @ lie.invert_matrix(M[:1])[0]
         h, w = b.disps[a].shape
         v, u = torch.nonzero(inliers, as_tuple=True)
-        depth = 1.0 / b.disps[a][v, u].double()
-        X = torch.stack([(u - cx) / fx * depth, (v - cy) / fy * depth, depth], dim=-1)
-        z = (X @ G[:3, :3].T + G[:3, 3])[:, 2]
+        points = backproject(b.disps[a].double(), self.graph.intrinsics)[v, u]  # (x, y, 1, inverse depth)
+        z = (points[:, :3] / points[:, 3:] @ G[:3, :3].T + G[:3, 3])[:, 2]
         grid = target[v, u] / torch.tensor([(w - 1) / 2, (h - 1) / 2], dtype=target.dtype) - 1  # to [-1, 1]
         disp_c = torch.nn.functional.grid_sample(b.disps[c][None, None].double(), grid[None, None].double(),
                                                  align_corners=True)[0, 0, 0]
@@ -253,17 +253,25 @@ class LoopCloser:
 
     def _verify(self, j: int, k: int, metric: bool = True) -> Loop | None:
         o, b = self.options, self.graph.buffer
+        frames = b.frame_index[j], b.frame_index[k]
+        # the features first: a few milliseconds, where the dense check costs three matches and six fits
+        features, feature_share = self._feature_inliers(j, k)
+        if features is not None and (feature_share < o.min_feature_share or features < o.min_feature_inliers):
+            logger.debug("loop candidate frames %d-%d rejected: %d ORB matches (%.0f %%) fit one pose", *frames,
+                         features, 100 * feature_share)
+            return None
         best = None
         # the estimate's guess, then "the same place"; the better of the two matched again under its fits
         for guess in ("estimate", "same place", "fits"):
             T_k, T_j = {"estimate": (b.poses[k], b.poses[j]), "same place": (b.poses[j], b.poses[k])}.get(
                 guess) or (best[0], best[2])
             targets, weights = self._matches(j, k, T_k, T_j)
-            pose_k, share_jk, scale = self._fit(j, k, targets[0], weights[0], T_k)
+            pose_k, share_jk, inliers_jk = self._fit(j, k, targets[0], weights[0], T_k)
             pose_j, share_kj, _ = self._fit(k, j, targets[1], weights[1], T_j)
             if best is None or min(share_jk, share_kj) > min(best[1], best[3]):
-                best = pose_k, share_jk, pose_j, share_kj, scale
-        pose_k, share_jk, pose_j, share_kj, scale = best
+                best = pose_k, share_jk, pose_j, share_kj, targets[0], inliers_jk
+        pose_k, share_jk, pose_j, share_kj, target_jk, inliers_jk = best
+        scale = None if metric else self._depth_ratio(j, k, pose_k, target_jk, inliers_jk)
         fitted = relative_poses(torch.stack([b.poses[j], pose_k]), torch.tensor([0]), torch.tensor([1]))[0]
         reverse = relative_poses(torch.stack([pose_j, b.poses[k]]), torch.tensor([0]), torch.tensor([1]))[0]
         if not metric:
@@ -274,16 +282,12 @@ class LoopCloser:
         path = _path_length(b.poses[j : k + 1])
         bound_m, bound_deg = self._drift_bound(j, k)
         reasons = []
-        features, feature_share = self._feature_inliers(j, k)
-        if features is not None and (feature_share < o.min_feature_share or features < o.min_feature_inliers):
-            reasons.append(f"{features} ORB matches ({100 * feature_share:.0f} %) fit one pose")
         if min(share_jk, share_kj) < o.min_inliers:
             reasons.append(f"inliers {100 * share_jk:.0f} / {100 * share_kj:.0f} %")
         if agree_m > o.agreement_m + 0.05 * float(fitted[:3].norm()) or agree_deg > o.agreement_deg:
             reasons.append(f"the two fits differ by {agree_m:.2f} m, {agree_deg:.1f}°")
         if (metric and moved_m > bound_m) or moved_deg > bound_deg:
             reasons.append(f"a correction of {moved_m:.2f} m, {moved_deg:.1f}° after {path:.0f} m")
-        frames = b.frame_index[j], b.frame_index[k]
         if reasons:
             logger.debug("loop candidate frames %d-%d rejected: %s", *frames, "; ".join(reasons))
             return None
@@ -291,7 +295,7 @@ class LoopCloser:
         logger.info("loop closed: frame %d back at frame %d (%.0f m of path; corrected by %.2f m, %.1f°%s; inliers "
                     "%.0f / %.0f %%%s)", frames[1], frames[0], path, moved_m, moved_deg,
                     "" if metric else f"; scale {scale:.3f}", 100 * share_jk, 100 * share_kj, orb)
-        return Loop(j, k, fitted, None if metric else scale)
+        return Loop(j, k, fitted, scale)
 
     def _close(self, loop: Loop, start: int) -> None:
         """Pose graph over the segment's keyframes up to the loop (those up to its old end held; Sim3 when a loop

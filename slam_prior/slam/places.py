@@ -67,11 +67,6 @@ def orb_features(gray: np.ndarray, features: int = 500) -> tuple[np.ndarray, np.
     return np.array([k.pt for k in keypoints], np.float32), descriptors
 
 
-def orb_descriptors(gray: np.ndarray, features: int = 500) -> np.ndarray:
-    """ORB descriptors (N, 32) uint8 of a grey image (uint8), N ≤ `features`."""
-    return orb_features(gray, features)[1]
-
-
 def bag_of_words(words: np.ndarray, vocabulary: Vocabulary) -> np.ndarray:
     """Unit tf-idf vector (K,) float32 of word indices (N,); zeros for an image without descriptors."""
     counts = np.bincount(words, minlength=len(vocabulary.idf)).astype(np.float32)
@@ -104,10 +99,6 @@ class PlaceIndex:
         found = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(self.descriptors[a], self.descriptors[b])
         return (self.keypoints[a][[m.queryIdx for m in found]].reshape(-1, 2),
                 self.keypoints[b][[m.trainIdx for m in found]].reshape(-1, 2))
-
-    def similarity(self, a: int, b: int) -> float:
-        """Inner product of two indexed keyframes' vectors."""
-        return float(self.index.reconstruct(a) @ self.index.reconstruct(b))
 
     def query(self, key: int, first: int, last: int, count: int) -> list[tuple[int, float]]:
         """The `count` keyframes in [first, last] most similar to indexed keyframe `key`: (keyframe, similarity),
