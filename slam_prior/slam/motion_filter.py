@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from slam_prior.camera import pixel_coordinates
+from slam_prior.geometry import lie
 from slam_prior.geometry.projective import induced_flow, reproject
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.correspondence import CorrespondenceSource
@@ -15,6 +17,7 @@ from slam_prior.slam.keyframes import KeyframeBuffer
 from slam_prior.slam.pose_only import refine_pose
 
 MATCHED_WEIGHT = 0.05  # a pixel with a smaller weight on either axis counts as unmatched
+EXPLAINED_PX = 0.5  # BA px: a matched pixel this close to where the motion-only fit puts it is explained
 
 
 def matched_pixels(weight: np.ndarray) -> np.ndarray:
@@ -31,6 +34,8 @@ class Motion:
     pose: torch.Tensor  # (7,) world-to-camera estimate of the new frame (motion-only fit)
     target: np.ndarray  # (h, w, 2) the keyframe's pixels matched in the new frame (BA px)
     weight: np.ndarray  # (h, w, 2) their weights
+    explained: float = 0.0  # share of the matched pixels within EXPLAINED_PX of where `pose` puts them
+    turn: float = 0.0  # degrees `pose` is rotated from the guess the match was seeded by
 
 
 def match_keyframe(
@@ -86,6 +91,10 @@ class MotionFilter:
         good = matched_pixels(weight)
         grid = pixel_coordinates(buffer.height, buffer.width)
         raw = float(np.linalg.norm(target - grid, axis=-1)[good].mean()) if good.any() else 0.0
+        miss = np.linalg.norm(target - grid - flow[0].numpy(), axis=-1)
+        fits = good & valid[0].numpy() & (miss < EXPLAINED_PX)
+        explained = float(fits.sum() / good.sum()) if good.any() else 0.0
         # the induced flow counts the pixels that failed to match; the matched flow does not depend on the
         # keyframe's depth, which is only a guess before the first BA of a monocular run
-        return Motion(max(induced, raw), matched, pose, target, weight)
+        turn = math.degrees(float(lie.log(lie.compose(pose, lie.inverse(pose_guess)))[3:].norm()))
+        return Motion(max(induced, raw), matched, pose, target, weight, explained, turn)
