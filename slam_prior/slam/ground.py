@@ -41,6 +41,7 @@ class GroundOptions:
     max_change: float = 6.0  # degrees between a plane's world normal and the running ground normal
     refinements: int = 1  # flows seeded by the last plane after the first one seeded by the BA
     baselines: bool = True  # also hold the pair's translation to the length the plane gives (slam/baseline.py)
+    lag: int = 2  # keyframes a pair's plane waits for, so that the window BA has settled the pair's poses
 
     def __post_init__(self) -> None:
         if self.refinements < 1:
@@ -219,14 +220,14 @@ class GroundTracker:
         if self.coarse is not None:
             factor = self.coarse.factor
             self.coarse_camera = ba_camera.resize(ba_camera.width * factor, ba_camera.height * factor)
-        self.features: dict[int, object] = {}  # keyframe -> working-resolution features, the last two kept
+        self.features: dict[int, object] = {}  # keyframe -> working-resolution features, the last lag + 2 kept
         self.world_normals: list[np.ndarray] = []  # accepted ground normals in the world frame, latest last
         self.planes: dict[int, GroundPlane] = {}  # keyframe -> accepted plane
         self.scaled_segments: set[int] = set()
 
     def add_image(self, k: int, rgb: np.ndarray) -> None:
         self.features[k] = self.flow.features(rgb)
-        for old in [j for j in self.features if j < k - 1]:
+        for old in [j for j in self.features if j < k - 1 - self.options.lag]:
             del self.features[old]
 
     def expected_normal(self, R_cw: np.ndarray) -> np.ndarray | None:

@@ -307,26 +307,28 @@ class SlamSystem:
         return k
 
     def _ground_prior(self, k: int) -> None:
-        """The road plane of keyframe k − 1 from the pair (k − 1, k) as a ground prior on its inverse depths;
-        the first plane of a segment without a depth prior rescales the segment to it."""
+        """The road plane of keyframe a = k − 1 − `GroundOptions.lag` from the pair (a, a + 1) as a ground
+        prior on its inverse depths; the first plane of a segment without a depth prior rescales the segment
+        (through the newest keyframe k) to it."""
         g, b = self.ground, self.buffer
-        a = k - 1
+        a = k - 1 - self.config.ground.lag
         if g is None or a < b.segment_start(k) or a not in g.features:
             return
+        c = a + 1
         began = time.perf_counter()
-        M = lie.matrix(b.poses[[a, k]])
+        M = lie.matrix(b.poses[[a, c]])
         relative = (M[1] @ lie.invert_matrix(M[:1])[0]).numpy()
         R, t, R_cw = relative[:3, :3], relative[:3, 3], M[0, :3, :3].numpy()
-        rep = reproject(b.poses[: b.count], b.disps[: b.count], self.intrinsics, torch.tensor([a, k]),
-                        torch.tensor([k, a]))
+        rep = reproject(b.poses[: b.count], b.disps[: b.count], self.intrinsics, torch.tensor([a, c]),
+                        torch.tensor([c, a]))
         seeds = torch.where(rep.valid[..., None], rep.coords, torch.full_like(rep.coords, float("nan"))).numpy()
-        plane = g.fit(a, k, R, t, seeds[0], seeds[1], R_cw, (b.features[a], b.features[k]))
+        plane = g.fit(a, c, R, t, seeds[0], seeds[1], R_cw, (b.features[a], b.features[c]))
         prior = None if plane is None else g.accept(a, plane, R_cw)
         if prior is None:
             self.stats["ground_rejected"] += 1
         else:
             if self.config.ground.baselines:
-                b.baselines.append((a, k, float(np.linalg.norm(t)) * self.config.camera_height / plane.height))
+                b.baselines.append((a, c, float(np.linalg.norm(t)) * self.config.camera_height / plane.height))
             start = b.segment_start(a)
             if b.segment[a] not in g.scaled_segments and not b.constrains_scale(start, k):
                 scale = self.config.camera_height / plane.height
