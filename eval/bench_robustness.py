@@ -1,7 +1,8 @@
 """Robustness of the tracking result to changes a user would not call different: each real sequence of
 ../shared/data/real (KITTI 06 and 01 heads monocular, TUM fr1/rpy head RGB-D and monocular) and the demo
-drive (150 frames, seed 0; tiny-synth, monocular and ground-truth depth), each run as `slam-prior run` runs
-it, under
+drive (150 frames, seed 0; tiny-synth, monocular and ground-truth depth), and the `-height` cases with the
+camera's height above the road (`--camera-height`: KITTI's 1.65 m, the drive's own from its synthetic.json),
+each run as `slam-prior run` runs it, under
 
 - `reference`: 2 torch threads, the default precision, the frames as read;
 - `1 thread`: one torch thread (other reduction orders in the BA and the network);
@@ -41,15 +42,23 @@ from slam_prior.io.shared_data import shared_dir
 
 REAL = shared_dir() / "data" / "real"
 DEMO = Path("runs/demo/data/sequences/00")
-# case -> (folder, loader options, prior, drive: scored by t_rel)
+KITTI_CAMERA_HEIGHT = 1.65  # m, KITTI's published mounting height of its cameras
+SYNTHETIC = "synthetic"  # the camera height the drive's synthetic.json records
+# case -> (folder, loader options, prior, drive: scored by t_rel, camera height: m, SYNTHETIC or None)
 CASES = {
-    "kitti06-none": (REAL / "kitti_odometry_slices/sequences/06", {"kind": "kitti", "camera": 0}, "none", False),
-    "kitti01-none": (REAL / "kitti_odometry_slices/sequences/01", {"kind": "kitti", "camera": 0}, "none", False),
-    "tum-gt": (REAL / "tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "gt", False),
-    "tum-none": (REAL / "tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "none", False),
-    "demo-tiny-synth": (DEMO, {"kind": "kitti"}, "tiny-synth", True),
-    "demo-none": (DEMO, {"kind": "kitti"}, "none", True),
-    "demo-gt": (DEMO, {"kind": "kitti"}, "gt", True),
+    "kitti06-none": (REAL / "kitti_odometry_slices/sequences/06", {"kind": "kitti", "camera": 0}, "none", False, None),
+    "kitti01-none": (REAL / "kitti_odometry_slices/sequences/01", {"kind": "kitti", "camera": 0}, "none", False, None),
+    "kitti06-height": (REAL / "kitti_odometry_slices/sequences/06", {"kind": "kitti", "camera": 0}, "none", False,
+                       KITTI_CAMERA_HEIGHT),
+    "kitti01-height": (REAL / "kitti_odometry_slices/sequences/01", {"kind": "kitti", "camera": 0}, "none", False,
+                       KITTI_CAMERA_HEIGHT),
+    "tum-gt": (REAL / "tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "gt", False, None),
+    "tum-none": (REAL / "tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "none", False, None),
+    "demo-tiny-synth": (DEMO, {"kind": "kitti"}, "tiny-synth", True, None),
+    "demo-none": (DEMO, {"kind": "kitti"}, "none", True, None),
+    "demo-gt": (DEMO, {"kind": "kitti"}, "gt", True, None),
+    "demo-none-height": (DEMO, {"kind": "kitti"}, "none", True, SYNTHETIC),
+    "demo-tiny-synth-height": (DEMO, {"kind": "kitti"}, "tiny-synth", True, SYNTHETIC),
 }
 NETWORK_PRIORS = {"tiny-synth"}
 NOISE_SEEDS = (0, 1, 2)
@@ -105,8 +114,11 @@ def run_one(case: str, perturbation: str, out: Path) -> dict:
 
     from slam_prior.datasets import open_dataset
     from slam_prior.pipeline import PipelineOptions, run_pipeline
+    from slam_prior.slam import SlamConfig
 
-    folder, options, prior, _ = CASES[case]
+    folder, options, prior, _, height = CASES[case]
+    if height == SYNTHETIC:
+        height = json.loads((folder / "synthetic.json").read_text())["truth"]["camera_height"]
     torch.set_num_threads(1 if perturbation == "1 thread" else 2)
     frames = open_dataset(folder, **options)
     readout = frames.rolling_shutter_readout
@@ -115,7 +127,7 @@ def run_one(case: str, perturbation: str, out: Path) -> dict:
     elif perturbation == "jpeg 95":
         frames = PerturbedFrames(frames, "jpeg")
     run = PipelineOptions(prior=prior, map=False, progress=False, rolling_shutter=readout,
-                          precision="fp32" if perturbation == "fp32" else "auto")
+                          precision="fp32" if perturbation == "fp32" else "auto", slam=SlamConfig(camera_height=height))
     result = run_pipeline(frames, run, out)
     t = result.metrics["trajectory"]
     stats = result.summary.result.stats

@@ -112,6 +112,19 @@ def test_a_jump_starts_a_new_segment_with_a_warning(street, caplog):
     assert np.isfinite(result.trajectory.poses).all()
 
 
+def test_a_fast_drive_keeps_tracking_where_few_pixels_match_a_confirmed_guess(street):
+    # 24 m/s at 10 frames/s, monocular: frames two apart match only 10-12 % of the pixels; their motion-only fits
+    # explain 93-100 % of those within 0.5 px and turn the guess < 1°. Retried from the keyframe's own pose instead
+    # (as when only the matched share counted), the run lost tracking once and ended 6.0 m off; measured 1.23 m.
+    poses = drive(16, speed=24.0)
+    seq = frames(street, poses, camera=SMALL)
+    result = _run(seq, prior=None)
+    assert result.stats["tracking_lost"] == 0 and result.segments.max() == 0
+    est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
+    scale = np.linalg.norm(gt[-1, :3, 3]) / np.linalg.norm(est[-1, :3, 3])  # monocular: scale-free
+    assert np.linalg.norm(scale * est[:, :3, 3] - gt[:, :3, 3], axis=1).max() < 2.0
+
+
 def test_a_glitched_frame_is_skipped_without_losing_tracking(street):
     poses = drive(14)
     seq = frames(street, poses, camera=SMALL)
