@@ -1,17 +1,20 @@
-"""Metric scale from the camera's height above the road (`--camera-height`), with no depth prior, on the real
-KITTI odometry heads of ../shared/data/real (cameras 1.65 m above the road): ATE with no alignment of any kind
-(against the path length), the scale a Sim3 fit would apply, the keyframes with an accepted road plane, the
-camera height the BA ends with, and the time the road planes take against the tracking; the monocular run
-(Sim3-aligned) beside it. `--flow-strides 2 1` also runs the BA's flow at the working resolution. `--demo` adds
-the demo drive (runs/demo, made by scripts/demo.sh) with and without `tiny-synth`, its camera height measured
-from the ground-truth depth of its first frame.
+"""Metric scale from the camera's height above the road (`--camera-height`): on the real KITTI odometry heads of
+../shared/data/real (cameras 1.65 m above the road) with no depth prior, and (`--drives`) on the demo drive
+(150 frames, seed 0, made by scripts/demo.sh) and the held-out 483 m drive (400 frames, seed 5; rendered into
+runs/ when missing) with `none`, `tiny-synth` and `noisy-gt`, each with and without the drive's own camera height
+(its synthetic.json). Reported: ATE with no alignment of any kind (against the path length; Sim3-aligned for the
+monocular runs without a height), KITTI t_rel on the drives, the scale a Sim3 fit would apply, the keyframes
+with an accepted road plane, the camera height the BA ends with, and the time the road planes take against the
+tracking. `--flow-strides 2 1` also runs the BA's flow at the working resolution.
 
-    .venv/bin/python eval/bench_ground.py --results eval/results/camera_height.md [--demo]
+    .venv/bin/python eval/bench_ground.py --results eval/results/camera_height.md [--drives]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -30,37 +33,40 @@ KITTI_CAMERA_HEIGHT = 1.65  # m, KITTI's published mounting height of its camera
 
 
 DEMO = Path("runs/demo/data/sequences/00")
-
+HELD_OUT = Path("runs/heldout_400_5/sequences/00")
+HELD_OUT_SYNTH = ["--scene", "driving", "--frames", "400", "--seed", "5"]
+DRIVE_PRIORS = ("none", "tiny-synth", "noisy-gt")
 
 FINDINGS = """
 ## What the numbers say
 
-- The road planes themselves are close to the truth when the flow is at the working resolution: with the
-  ground-truth relative poses, the planes of the KITTI 06 head put the camera 1.66 m above the road (median of the
-  accepted keyframes; KITTI's 1.65 m), those of the demo drive 1.50 m (1.506 m from its ground-truth depth). At the
-  BA's half resolution the same planes came out 1.85 m (06) and 1.81 m (01): DIS shrinks the road's stretched
-  motion there, which is why the planes use their own working-resolution flow.
-- In the BA the ground pixels end at the given height (the "BA camera height" column), yet the trajectory stays
-  short of metric (Sim3 scale above 1): the BA's flow weights of the ground pixels are a third to a half of the
-  other pixels' (mean edge weight per BA pixel 0.084 vs 0.149 on the KITTI 06 head, 0.046 vs 0.163 on the demo
-  drive: the deformation and texture terms of `DisFlowOptions` down-weight the close road), so with an
-  inverse-depth prior alone (the road's depths pinned, not the translation) the poses followed the free depths of
-  the rest of the image: Sim3 scale 1.058 (06) and 1.124 (01). Hence the baseline residual (slam/baseline.py):
-  each accepted plane also holds its keyframe pair's translation to the length the plane gives, |t| · H / h.
-- On the demo drive the planes come from the BA's relative poses, which the monocular start leaves poorer than
-  on the KITTI heads; only about half of its keyframes get a plane, and the run stays short of metric.
+- The road planes are fitted to the working-resolution flow of a keyframe pair under the BA's relative pose,
+  two keyframes after the pair was made (`GroundOptions.lag`), when the window BA has settled the pair. Fitted
+  at once (as before), the KITTI heads' runs came out with Sim3 scale 1.040 (06) and 1.139 (01), ATE 1.06 m and
+  3.30 m; four keyframes later was no better than two.
+- Monocular + height is within the issue's 3 % t_rel on the demo drive (1.97 %; 2.05–2.30 % under rounding
+  perturbations, robustness_avx2.md) but not on the held-out drive (5.96 %): there only half the keyframes get
+  a plane and the scale is 8 % short. On the synthetic drives every height run is short (Sim3 scale 1.01–1.08):
+  DIS underestimates the road's stretched motion a little even after the plane-seeded warp, so the planes come
+  out slightly far. Three flow refinements instead of one took a third of it off (demo drive, monocular +
+  height: t_rel 2.05 → 1.60 %) at twice the planes' cost, over the 10 % of the tracking time they may take
+  (now 5–13 %: ground s against tracking s). A direct, photometric refinement of the plane's three parameters
+  would not share the flow's bias: not built yet.
+- On the real KITTI heads the planes give 0.97 % (06) and 3.18 % (01) of the path with no alignment, against the
+  2 % target; on 01 (a highway) the number of keyframes with a plane moves with one grey level of noise (4 to 11
+  of 21) and the ATE with it (1.6 to 6.0 m). Looser plane checks (inlier share 0.25, normal change 10°) let more
+  planes through, but worse ones (06: 0.58 → 1.46 m), and were not kept.
+- `noisy-gt` + height is worse than `noisy-gt` alone (demo 1.08 against 0.69 %, held-out 1.79 against 0.81 %):
+  the planes' short bias is larger than that prior's own scale error there. `tiny-synth` + height is better than
+  `tiny-synth` alone (demo 6.21 against 9.60 %, held-out 4.35 against 5.88 %), not within 3 %: the road
+  corrects the prior's scale, not its shapes, and those bend the trajectory at the default prior weight
+  (camera_height_prior_weight.md has the same runs at `--prior-alpha 0.02`).
 """
 
 
-def height_from_depth(frame) -> float:
-    """The camera's distance (m) from a plane fitted (SVD) to the ground-truth depth of the bottom-centre road
-    patch (the lowest 40 rows, the middle 120 columns)."""
-    k, depth = frame.intrinsics, frame.gt_depth
-    v, u = np.mgrid[depth.shape[0] - 40 : depth.shape[0], depth.shape[1] // 2 - 60 : depth.shape[1] // 2 + 60]
-    z = depth[v, u]
-    points = np.stack([(u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z], -1)[z > 0]
-    plane = np.linalg.svd(np.c_[points, np.ones(len(points))])[2][-1]
-    return float(abs(plane[3]) / np.linalg.norm(plane[:3]))
+def synthetic_height(folder: Path) -> float:
+    """The drive's true camera height (m) from the synthetic.json `slam-prior synth` writes."""
+    return float(json.loads((folder / "synthetic.json").read_text())["truth"]["camera_height"])
 
 
 def path_length(trajectory) -> float:
@@ -71,30 +77,39 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("runs/bench_ground"))
     parser.add_argument("--results", type=Path, default=Path("eval/results/camera_height.md"))
-    parser.add_argument("--sequences", nargs="+", default=["06", "01"])
+    parser.add_argument("--sequences", nargs="*", default=["06", "01"], help="KITTI heads (none: only the drives)")
     parser.add_argument("--flow-strides", nargs="+", type=int, default=[2])
-    parser.add_argument("--demo", action="store_true", help="also the demo drive (tiny-synth and none)")
+    parser.add_argument("--drives", action="store_true", help="also the demo and held-out synthetic drives")
+    parser.add_argument("--priors", nargs="+", default=list(DRIVE_PRIORS), choices=DRIVE_PRIORS,
+                        help="the drives' priors")
+    parser.add_argument("--prior-alpha", type=float, help="weight of the depth-prior residual (default: SlamConfig's)")
     args = parser.parse_args(argv)
     text = markdown_header("Metric scale from the camera height", script_command("eval/bench_ground.py", argv))
-    text += ("`--prior none`; ATE in metres with no alignment for the camera-height runs (Sim3 for the monocular "
-             "ones); Sim3 scale: the factor a Sim3 fit onto the ground truth applies (1 = metric).\n\n"
+    text += ("ATE in metres with no alignment for the metric runs (a camera height or a depth prior; Sim3 for the "
+             "monocular ones without a height); Sim3 scale: the factor a Sim3 fit onto the ground truth applies "
+             "(1 = metric).\n\n"
              "| sequence | prior | path m | camera height | BA flow stride | ATE m | ATE / path | t_rel % | Sim3 "
              "scale | keyframes with ground | BA camera height m | ground s | tracking s |\n"
              "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")
     cases = [(f"KITTI {s} head", REAL / s, {"kind": "kitti", "camera": 0}, "none") for s in args.sequences]
-    if args.demo:
-        cases += [("demo drive", DEMO, {"kind": "kitti"}, prior) for prior in ("none", "tiny-synth")]
+    if args.drives:
+        if not HELD_OUT.is_dir():
+            subprocess.run([sys.executable, "-m", "slam_prior.cli", "synth", *HELD_OUT_SYNTH, "--out",
+                            str(HELD_OUT.parent.parent)], check=True)
+        cases += [(name, folder, {"kind": "kitti"}, prior) for name, folder in
+                  (("demo drive", DEMO), ("held-out drive", HELD_OUT)) for prior in args.priors]
     for name, folder, loader, prior in cases:
         if not folder.is_dir():
             print(f"{folder} not found: skipped", file=sys.stderr)
             continue
         frames = open_dataset(folder, **loader)
-        known = KITTI_CAMERA_HEIGHT if name.startswith("KITTI") else round(height_from_depth(frames[0]), 3)
+        known = KITTI_CAMERA_HEIGHT if name.startswith("KITTI") else round(synthetic_height(folder), 3)
         for stride in args.flow_strides:
             for height in (None, known):
-                config = SlamConfig(camera_height=height, flow_stride=stride)
+                weight = {} if args.prior_alpha is None else {"prior_alpha": args.prior_alpha}
+                config = SlamConfig(camera_height=height, flow_stride=stride, **weight)
                 run = run_pipeline(frames, PipelineOptions(prior=prior, slam=config, map=False, progress=False),
-                                   args.out / f"{folder.name}_{prior}_{height}_{stride}")
+                                   args.out / f"{name.replace(' ', '_')}_{prior}_{height}_{stride}")
                 summary, metrics = run.summary, run.metrics
                 length = path_length(summary.ground_truth)
                 scale = align(summary.ground_truth, summary.trajectory, "sim3")[1].scale
