@@ -13,7 +13,6 @@ tracking. `--flow-strides 2 1` also runs the BA's flow at the working resolution
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -21,15 +20,16 @@ from pathlib import Path
 import numpy as np
 
 from slam_prior.datasets import open_dataset
+from slam_prior.datasets.kitti_odometry import KITTI_CAMERA_HEIGHT
 from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.evaluation.trajectory import align
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.shared_data import shared_dir
 from slam_prior.pipeline import PipelineOptions, run_pipeline
 from slam_prior.slam import SlamConfig
+from slam_prior.synthetic.kitti_writer import synthetic_camera_height
 
 REAL = shared_dir() / "data" / "real" / "kitti_odometry_slices" / "sequences"
-KITTI_CAMERA_HEIGHT = 1.65  # m, KITTI's published mounting height of its cameras
 
 
 DEMO = Path("runs/demo/data/sequences/00")
@@ -62,11 +62,6 @@ FINDINGS = """
   corrects the prior's scale, not its shapes, and those bend the trajectory at the default prior weight
   (camera_height_prior_weight.md has the same runs at `--prior-alpha 0.02`).
 """
-
-
-def synthetic_height(folder: Path) -> float:
-    """The drive's true camera height (m) from the synthetic.json `slam-prior synth` writes."""
-    return float(json.loads((folder / "synthetic.json").read_text())["truth"]["camera_height"])
 
 
 def path_length(trajectory) -> float:
@@ -103,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{folder} not found: skipped", file=sys.stderr)
             continue
         frames = open_dataset(folder, **loader)
-        known = KITTI_CAMERA_HEIGHT if name.startswith("KITTI") else round(synthetic_height(folder), 3)
+        known = KITTI_CAMERA_HEIGHT if name.startswith("KITTI") else round(synthetic_camera_height(folder), 3)
         for stride in args.flow_strides:
             for height in (None, known):
                 weight = {} if args.prior_alpha is None else {"prior_alpha": args.prior_alpha}

@@ -36,13 +36,13 @@ import cv2
 import numpy as np
 
 from slam_prior.cpu import cpu_isa
+from slam_prior.datasets.kitti_odometry import KITTI_CAMERA_HEIGHT
 from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.shared_data import shared_dir
 
 REAL = shared_dir() / "data" / "real"
 DEMO = Path("runs/demo/data/sequences/00")
-KITTI_CAMERA_HEIGHT = 1.65  # m, KITTI's published mounting height of its cameras
 SYNTHETIC = "synthetic"  # the camera height the drive's synthetic.json records
 # case -> (folder, loader options, prior, drive: scored by t_rel, camera height: m, SYNTHETIC or None)
 CASES = {
@@ -115,10 +115,11 @@ def run_one(case: str, perturbation: str, out: Path) -> dict:
     from slam_prior.datasets import open_dataset
     from slam_prior.pipeline import PipelineOptions, run_pipeline
     from slam_prior.slam import SlamConfig
+    from slam_prior.synthetic.kitti_writer import synthetic_camera_height
 
     folder, options, prior, _, height = CASES[case]
     if height == SYNTHETIC:
-        height = json.loads((folder / "synthetic.json").read_text())["truth"]["camera_height"]
+        height = synthetic_camera_height(folder)
     torch.set_num_threads(1 if perturbation == "1 thread" else 2)
     frames = open_dataset(folder, **options)
     readout = frames.rolling_shutter_readout

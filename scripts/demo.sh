@@ -20,8 +20,8 @@ SYNTH_JSON="$DATA/sequences/00/synthetic.json"
 if [ ! -f "$DATA/poses/00.txt" ] || ! grep -q '"truth"' "$SYNTH_JSON"; then  # older folders lack the truth
     "$SP" synth --scene driving --frames 150 --seed 0 --out "$DATA"
 fi
-HEIGHT=$(.venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["truth"]["camera_height"])' \
-    "$SYNTH_JSON")
+HEIGHT=$(.venv/bin/python -c 'import sys; from slam_prior.synthetic.kitti_writer import synthetic_camera_height as h
+print(h(sys.argv[1]))' "$DATA/sequences/00")
 "$SP" run "$DATA/sequences/00" --prior none --no-map --out "$MONO"
 # with the road giving the scale, tiny-synth's poor local shapes weigh less (docs/inputs.md, camera height)
 "$SP" run "$DATA/sequences/00" --prior tiny-synth --camera-height "$HEIGHT" --prior-alpha 0.02 --no-map \

@@ -150,8 +150,11 @@ def test_synthetic_json_records_the_drive_s_camera_height_and_accepts_folders_wr
     assert CAMERA_HEIGHT[0] <= height <= CAMERA_HEIGHT[1]
     assert height == pytest.approx(sequence.trajectory.poses[0, 2, 3], abs=1e-6)  # the road is z = 0, z up
     assert {k: v for k, v in written.items() if k != "truth"} == sequence.config
+    assert kitti_writer.synthetic_camera_height(folder) == height
     older = dict(sequence.config)  # a folder written before the truth was recorded: taken, and completed
     (folder / "synthetic.json").write_text(json.dumps(older))
+    with pytest.raises(SlamPriorError, match="no camera height recorded"):
+        kitti_writer.synthetic_camera_height(folder)
     write_kitti_layout(sequence, tmp_path, progress=False)
     assert json.loads((folder / "synthetic.json").read_text()) == written
     other = make_sequence("driving", frames=1, seed=3, width=64, height=32)

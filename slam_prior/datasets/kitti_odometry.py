@@ -22,6 +22,7 @@ from slam_prior.types import Frame
 log = logging.getLogger(__name__)
 
 KITTI_FPS = 10.0
+KITTI_CAMERA_HEIGHT = 1.65  # m, the published height of KITTI's cameras above the road
 
 
 def read_calib_projection(path: Path, name: str) -> np.ndarray:

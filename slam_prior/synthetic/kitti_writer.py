@@ -60,6 +60,16 @@ def _check_metadata(path: Path, sequence: SyntheticSequence) -> None:
     atomic_write_text(path, json.dumps({**sequence.config, "truth": truth}, indent=2, sort_keys=True) + "\n")
 
 
+def synthetic_camera_height(folder: str | Path) -> float:
+    """The true camera height (m) a drive's synthetic.json records in sequence folder `folder`."""
+    path = Path(folder) / "synthetic.json"
+    height = json.loads(path.read_text()).get("truth", {}).get("camera_height")
+    if height is None:
+        raise SlamPriorError(f"{path}: no camera height recorded (not a drive, or written by an older version); "
+                             "render the drive again with `slam-prior synth --scene driving`")
+    return float(height)
+
+
 def write_kitti_layout(sequence: SyntheticSequence, out_root: str | Path, sequence_id: str = "00",
                        progress: bool = True) -> Path:
     """Write all frames, calibration, times, poses and the mesh; return the sequence folder."""
