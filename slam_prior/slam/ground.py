@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slam_prior.camera import Pinhole, pixel_coordinates
+from slam_prior.slam.plane_alignment import align_plane
 
 
 @dataclass
@@ -42,6 +43,8 @@ class GroundOptions:
     refinements: int = 1  # flows seeded by the last plane after the first one seeded by the BA
     baselines: bool = True  # also hold the pair's translation to the length the plane gives (slam/baseline.py)
     lag: int = 2  # keyframes a pair's plane waits for, so that the window BA has settled the pair's poses
+    photometric: bool = True  # refine the last plane on the images through its homography (slam/plane_alignment.py)
+    max_photometric_change: float = 0.15  # relative height change beyond which the photometric plane is not taken
 
     def __post_init__(self) -> None:
         if self.refinements < 1:
@@ -261,7 +264,26 @@ class GroundTracker:
             backward = plane_seed(plane_in_other_frame(plane, R, t), R.T, -R.T @ t, self.ba_camera, seed_ba)
             flow, error = self.flow.dense_flow(self.features[a], self.features[b], forward, backward, first_row)
             plane = estimate_ground(flow, error, self.camera, R, t, o, expected)
+        if plane is not None and o.photometric:
+            plane = self.aligned(plane, self.features[a].gray, self.features[b].gray, R, t, expected)
         return plane
+
+    def aligned(self, plane: GroundPlane, gray_a: np.ndarray, gray_b: np.ndarray, R: np.ndarray, t: np.ndarray,
+                expected: np.ndarray | None) -> GroundPlane:
+        """The plane refined on the images of the pair (working resolution) over its inlier pixels; the flow's
+        plane where the alignment turns it out of the normal's bound, moves the height by more than
+        `max_photometric_change` or fits the images worse."""
+        o = self.options
+        v, u = np.nonzero(plane.inliers)
+        result = align_plane(gray_a, gray_b, self.camera, R, t, plane.normal / plane.height, np.stack([u, v], 1))
+        norm = float(np.linalg.norm(result.m))
+        if not norm > 0 or not result.residual <= result.start_residual:
+            return plane
+        normal, height = result.m / norm, 1.0 / norm
+        reference, bound = (np.array([0.0, 1.0, 0.0]), o.max_tilt) if expected is None else (expected, o.max_change)
+        if angle_between(normal, reference) > bound or abs(height / plane.height - 1) > o.max_photometric_change:
+            return plane
+        return GroundPlane(normal, height, plane.inliers, plane.share)
 
     def accept(self, a: int, plane: GroundPlane, R_cw: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Keyframe a's ground prior (inverse depth 1/m, weight) at the BA resolution, the plane recorded; None
