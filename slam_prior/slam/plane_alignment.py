@@ -102,9 +102,12 @@ class _Level:
         # through the homography's local Jacobian (dw/du), which converges in about half the steps
         H = c.K @ (R + np.outer(t, m)) @ np.linalg.inv(c.K)  # the plane's homography a -> b in pixels
         depth = np.concatenate([self.uv[ok], np.ones((len(z), 1))], 1) @ H[2]
-        dw_du = (H[None, :2, :2] - target[:, :, None] * H[None, 2:3, :2]) / depth[:, None, None]
-        carried = np.linalg.solve(np.transpose(dw_du, (0, 2, 1)), self.gradient_a[ok][..., None])[..., 0]
-        gx, gy = 0.5 * (gx + gain * carried[:, 0]), 0.5 * (gy + gain * carried[:, 1])
+        A = (H[None, :2, :2] - target[:, :, None] * H[None, 2:3, :2]) / depth[:, None, None]  # dw/du (N, 2, 2)
+        det = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0]
+        ga = self.gradient_a[ok]
+        # a's gradient in b's pixels: (dw/du)^-T · ∇I_a
+        gx = 0.5 * (gx + gain * (A[:, 1, 1] * ga[:, 0] - A[:, 1, 0] * ga[:, 1]) / det)
+        gy = 0.5 * (gy + gain * (A[:, 0, 0] * ga[:, 1] - A[:, 0, 1] * ga[:, 0]) / det)
         # d(target)/d(rho) for X_b = R x + t rho, and d(rho)/dm = x
         du = c.fx * (t[0] - X[:, 0] / z * t[2]) / z
         dv = c.fy * (t[1] - X[:, 1] / z * t[2]) / z
