@@ -3,6 +3,8 @@ from the camera's height on the analytic street with no depth prior."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -15,13 +17,14 @@ from slam_prior.priors import ground_truth_prior
 from slam_prior.slam import SlamConfig, SlamSystem
 from slam_prior.slam.ground import (
     GroundOptions,
+    GroundTracker,
     angle_between,
     estimate_ground,
     plane_in_other_frame,
     triangulate_inverse_depth,
 )
 from slam_prior.slam.keyframes import KeyframeBuffer
-from slam_prior.types import Trajectory
+from slam_prior.types import DepthPrediction, Trajectory
 
 FLOW_CAMERA = Pinhole(370.0, 370.0, 319.5, 95.5, 640, 192)
 
@@ -132,6 +135,43 @@ def test_the_ground_and_depth_priors_are_one_quadratic_in_the_ba():
         torch.testing.assert_close(two - one, offset)
     assert alpha[0, 0, 1] == 0 and prior[0, 0, 1] == 0
     assert buffer.constrains_scale(0, 0)
+
+
+def test_a_depth_prior_that_disagrees_with_the_road_loses_weight():
+    tracker = GroundTracker(1.5, GroundOptions(), FLOW_CAMERA, FLOW_CAMERA.resize(80, 24))
+    assert tracker.prior_trust() == 1.0  # nothing measured yet
+    road = np.zeros((24, 80))
+    road[16:] = np.linspace(0.2, 0.6, 8)[:, None]
+    tracker.record_prior_error(road, np.where(road > 0, 0.0, 0.5))  # no overlap with the road: nothing recorded
+    tracker.record_prior_error(road, np.where(road > 0, road / 1.25, 0.0))  # the road 25 % too far
+    assert tracker.prior_trust() == pytest.approx(1 / (1 + (math.log(1.25) / 0.05) ** 2))
+    for _ in range(2):
+        tracker.record_prior_error(road, road * 1.01)
+    assert tracker.prior_trust() == pytest.approx(1 / (1 + (math.log(1.01) / 0.05) ** 2))  # the median of 3
+    buffer = KeyframeBuffer(24, 80, capacity=1)
+    buffer.append(0, 0.0, 0, None, torch.tensor([0.0, 0, 0, 0, 0, 0, 1]), torch.ones(24, 80), torch.ones(24, 80),
+                  torch.full((24, 80), 2.0))
+    buffer.prior_trust = 0.25
+    assert torch.equal(buffer.priors(torch.tensor([0]))[1], torch.full((1, 24, 80), 0.5))
+
+
+def test_a_prior_with_a_scale_bias_yields_to_the_road():
+    poses = drive(40)
+    frame_list = frames(Street(seed=3), poses)
+
+    def scale(tolerance):
+        system = SlamSystem(SlamConfig(camera_height=1.5, ground=GroundOptions(prior_tolerance=tolerance)))
+        for frame in frame_list:  # a prior that puts everything 25 % too far
+            system.track(frame, DepthPrediction(depth=1.25 * ground_truth_prior(frame).depth))
+        result = system.terminate()
+        estimate = result.trajectory.relative_to_first()
+        truth = Trajectory(estimate.timestamps, poses).relative_to_first()
+        return align(truth, estimate, "sim3")[1].scale, result.stats["ground"]["prior_weight_factor"]
+
+    # measured (AMD EPYC, AVX2): 0.993 with the prior's weight cut to 0.05 by the road, 0.924 at full weight
+    with_trust, trust = scale(GroundOptions().prior_tolerance)
+    assert with_trust == pytest.approx(1.0, abs=0.03) and trust < 0.1
+    assert abs(scale(0.0)[0] - 1.0) > 0.05
 
 
 def test_camera_height_is_checked():

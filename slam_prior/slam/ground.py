@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slam_prior.camera import Pinhole, pixel_coordinates
+from slam_prior.camera import Pinhole
 from slam_prior.slam.plane_alignment import align_plane
 
 
@@ -43,6 +43,9 @@ class GroundOptions:
     refinements: int = 1  # flows seeded by the last plane after the first one seeded by the BA
     baselines: bool = True  # also hold the pair's translation to the length the plane gives (slam/baseline.py)
     lag: int = 2  # keyframes a pair's plane waits for, so that the window BA has settled the pair's poses
+    prior_tolerance: float = 0.05  # disagreement of the depth prior with the road (median |log| of the ratio of
+    # their inverse depths over the last `prior_trust_planes` planes) at which the prior's weight halves; 0: kept
+    prior_trust_planes: int = 10
     photometric: bool = True  # refine the last plane on the images through its homography (slam/plane_alignment.py)
     max_photometric_change: float = 0.15  # relative height change beyond which the photometric plane is not taken
 
@@ -139,16 +142,16 @@ def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhol
     the previous keyframes give (None: the first plane, checked against the camera's down axis). None when
     no plane passes."""
     H, W = flow.shape[:2]
-    grid = pixel_coordinates(H, W)
-    rows = np.zeros((H, W), bool)
-    rows[ground_rows(camera, options):, :] = True
-    sample = np.zeros((H, W), bool)
-    sample[:: options.sample_step, :: options.sample_step] = True
-    usable = rows & sample & (backward_error < options.fb_max) & np.isfinite(flow).all(-1)
-    if usable.sum() < 30:
+    step = options.sample_step
+    v, u = np.mgrid[ground_rows(camera, options):H:step, 0:W:step]  # the sampled pixels of the lower image
+    sampled_flow = flow[v, u]
+    good = (backward_error[v, u] < options.fb_max) & np.isfinite(sampled_flow).all(-1)
+    if good.sum() < 30:
         return None
-    uv, rays = grid[usable], camera.rays()[usable]
-    rho, pixels_per_rho, ok = triangulate_inverse_depth(rays, uv + flow[usable], R, t, options.min_parallax, camera)
+    uv = np.stack([u[good], v[good]], 1).astype(np.float64)
+    rays = np.stack([(uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy, np.ones(len(uv))], 1)
+    rho, pixels_per_rho, ok = triangulate_inverse_depth(rays, uv + sampled_flow[good], R, t, options.min_parallax,
+                                                        camera)
     if ok.sum() < 30:
         return None
     reference, bound = (np.array([0.0, 1.0, 0.0]), options.max_tilt) if expected_normal is None else \
@@ -165,8 +168,8 @@ def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhol
     if np.percentile(u_in, 95) - np.percentile(u_in, 5) < options.min_width_share * W:
         return None
     mask = np.zeros((H, W), bool)
-    where = np.flatnonzero(usable.reshape(-1))[ok][inliers]
-    mask.reshape(-1)[where] = True
+    at = uv[ok][inliers].astype(np.int64)
+    mask[at[:, 1], at[:, 0]] = True
     return GroundPlane(normal, 1.0 / norm, mask, share)
 
 
@@ -227,6 +230,24 @@ class GroundTracker:
         self.world_normals: list[np.ndarray] = []  # accepted ground normals in the world frame, latest last
         self.planes: dict[int, GroundPlane] = {}  # keyframe -> accepted plane
         self.scaled_segments: set[int] = set()
+        self.prior_errors: list[float] = []  # per road plane: |log| of the road's over the depth prior's inverse depth
+
+    def record_prior_error(self, ground: np.ndarray, prior: np.ndarray) -> None:
+        """How far a keyframe's depth prior is from its road plane (inverse depths at the BA resolution, 0 where
+        unknown)."""
+        both = (ground > 0) & (prior > 0)
+        if both.any():
+            self.prior_errors.append(abs(math.log(float(np.median(ground[both] / prior[both])))))
+
+    def prior_trust(self) -> float:
+        """The factor on the depth prior's weight: 1 / (1 + (e / prior_tolerance)²) for the median disagreement e
+        of the last planes. A prior whose road is 25 % off (the shipped tiny-synth on the demo drive) bends the
+        trajectory where the flow and the road would not; one within a few per cent keeps most of its weight."""
+        o = self.options
+        if not o.prior_tolerance or not self.prior_errors:
+            return 1.0
+        error = float(np.median(self.prior_errors[-o.prior_trust_planes:]))
+        return 1.0 / (1.0 + (error / o.prior_tolerance) ** 2)
 
     def add_image(self, k: int, rgb: np.ndarray) -> None:
         self.features[k] = self.flow.features(rgb)

@@ -26,6 +26,7 @@ class KeyframeBuffer:
         self.alpha = torch.zeros(capacity, height, width, dtype=torch.float64)
         self.ground = torch.zeros(capacity, height, width, dtype=torch.float64)
         self.ground_alpha = torch.zeros(capacity, height, width, dtype=torch.float64)
+        self.prior_trust = 1.0  # factor on every depth-prior weight the BA sees (the road's check, slam/ground.py)
         self.baselines: list[tuple[int, int, float]] = []  # (a, b, metric length of the pair's translation)
         self.frame_index: list[int] = []
         self.timestamp: list[float] = []
@@ -71,8 +72,8 @@ class KeyframeBuffer:
     def priors(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(prior inverse depth, weight) of keyframes `idx` for the BA: the depth prior and the ground prior as
         one quadratic term, α₁(d − p₁)² + α₂(d − p₂)² = (α₁ + α₂)(d − p̄)² + const with p̄ their α-weighted
-        mean."""
-        a1, a2 = self.alpha[idx], self.ground_alpha[idx]
+        mean; α₁ is the depth prior's weight × `prior_trust`."""
+        a1, a2 = self.alpha[idx] * self.prior_trust, self.ground_alpha[idx]
         total = a1 + a2
         mean = (a1 * self.prior[idx] + a2 * self.ground[idx]) / torch.where(total > 0, total, torch.ones_like(total))
         return torch.where(total > 0, mean, torch.zeros_like(mean)), total

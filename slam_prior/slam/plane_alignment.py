@@ -27,11 +27,11 @@ from slam_prior.camera import Pinhole
 
 @dataclass
 class PlaneAlignmentOptions:
-    levels: int = 3  # pyramid levels (each halves the image)
+    levels: int = 2  # pyramid levels (each halves the image)
     iterations: int = 4  # Gauss–Newton steps per level at most
     tukey: float = 4.685  # Tukey biweight cut-off in robust standard deviations of the residual (MAD)
     min_pixels: int = 200  # pixels a level needs inside both images to take a step
-    step_tolerance: float = 1e-4  # relative change of m that ends a level
+    step_tolerance: float = 1e-3  # relative change of m that ends a level
 
 
 @dataclass

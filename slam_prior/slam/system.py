@@ -336,11 +336,8 @@ class SlamSystem:
                 logger.debug("keyframe %d: first road plane, segment %d rescaled by %.3f", a, b.segment[a], scale)
             g.scaled_segments.add(b.segment[a])
             ground, alpha = (torch.from_numpy(v) for v in prior)
-            both = (ground > 0) & (b.prior[a] > 0)
-            if bool(both.any()):  # the depth prior's scale yields to the road's
-                correction = float((ground[both] / b.prior[a][both]).median())
-                b.prior[a] *= correction
-                b.alpha[a] /= correction ** 2
+            g.record_prior_error(prior[0], b.prior[a].numpy())
+            b.prior_trust = g.prior_trust()
             b.ground[a], b.ground_alpha[a] = ground, alpha
             self._new_road.append((b.frame_index[a], (alpha > 0).numpy()))
             self.stats["ground_planes"] += 1
@@ -581,6 +578,7 @@ class SlamSystem:
         return {"camera_height": self.config.camera_height, "keyframes_with_ground": len(heights),
                 "share": len(heights) / max(b.count, 1),
                 "median_height": float(np.median(values)) if values else None,
+                "prior_weight_factor": b.prior_trust,  # the road's check of the depth prior (1: no prior / kept)
                 "heights": {str(k): round(v, 4) for k, v in heights.items()}}
 
     def _keyframe_depths(self) -> KeyframeDepths:
