@@ -25,7 +25,7 @@ RUNS = {  # the name the table prints -> the run folder under the demo folder
 }
 NOTE = """The demo drive: `slam-prior synth --scene driving --frames 150 --seed 0` (synthetic, exact ground truth),
 tracked by `slam-prior run` four times (see `scripts/demo.sh`; the camera height is the drive's, from its
-synthetic.json, with `--prior-alpha 0.02`). frames/s is the whole run (tracking, depth prior,
+synthetic.json; the road then sets how much the prior weighs). frames/s is the whole run (tracking, depth prior,
 final BA) on the machine above; the metric rows are scored without alignment. t_rel moves under changes of
 rounding (threads, CPU kind, image noise): robustness.md gives the range.
 """

@@ -3,7 +3,7 @@
 # exact ground truth (rendered on first use into runs/demo/data), tracked with the shipped learned depth
 # prior `tiny-synth`, mapped into a TSDF and scored against the ground truth; beside it the same drive
 # tracked monocular (`--prior none`, Sim3-aligned before scoring), with tiny-synth and the camera's height
-# above the road (`--camera-height`, from the drive's synthetic.json, at a prior weight of 0.02), and with
+# above the road (`--camera-height`, from the drive's synthetic.json), and with
 # the ground-truth depth as the prior (what a perfect prior gives), all four printed side by side.
 # Extra arguments go to the `tiny-synth` run of `slam-prior run`. The table comes from eval/demo_table.py
 # (`--results eval/results/demo.md` records it with the machine, as the README quotes it).
@@ -23,9 +23,8 @@ fi
 HEIGHT=$(.venv/bin/python -c 'import sys; from slam_prior.synthetic.kitti_writer import synthetic_camera_height as h
 print(h(sys.argv[1]))' "$DATA/sequences/00")
 "$SP" run "$DATA/sequences/00" --prior none --no-map --out "$MONO"
-# with the road giving the scale, tiny-synth's poor local shapes weigh less (docs/inputs.md, camera height)
-"$SP" run "$DATA/sequences/00" --prior tiny-synth --camera-height "$HEIGHT" --prior-alpha 0.02 --no-map \
-    --out "$HEIGHT_RUN"
+# the road checks tiny-synth's depth and lowers its weight where it disagrees (docs/inputs.md, camera height)
+"$SP" run "$DATA/sequences/00" --prior tiny-synth --camera-height "$HEIGHT" --no-map --out "$HEIGHT_RUN"
 "$SP" run "$DATA/sequences/00" --prior gt --no-map --out "$GT"
 "$SP" run "$DATA/sequences/00" --prior tiny-synth --out "$OUT" --viewer "rerun:$OUT/view.rrd" "$@"
 .venv/bin/python eval/demo_table.py runs/demo
