@@ -41,26 +41,27 @@ FINDINGS = """
 ## What the numbers say
 
 - The road planes are fitted to the working-resolution flow of a keyframe pair under the BA's relative pose,
-  two keyframes after the pair was made (`GroundOptions.lag`), when the window BA has settled the pair. Fitted
-  at once (as before), the KITTI heads' runs came out with Sim3 scale 1.040 (06) and 1.139 (01), ATE 1.06 m and
-  3.30 m; four keyframes later was no better than two.
-- Monocular + height is within the issue's 3 % t_rel on the demo drive (1.97 %; 2.05–2.30 % under rounding
-  perturbations, robustness_avx2.md) but not on the held-out drive (5.96 %): there only half the keyframes get
-  a plane and the scale is 8 % short. On the synthetic drives every height run is short (Sim3 scale 1.01–1.08):
-  DIS underestimates the road's stretched motion a little even after the plane-seeded warp, so the planes come
-  out slightly far. Three flow refinements instead of one took a third of it off (demo drive, monocular +
-  height: t_rel 2.05 → 1.60 %) at twice the planes' cost, over the 10 % of the tracking time they may take
-  (now 5–13 %: ground s against tracking s). A direct, photometric refinement of the plane's three parameters
-  would not share the flow's bias: not built yet.
-- On the real KITTI heads the planes give 0.97 % (06) and 3.18 % (01) of the path with no alignment, against the
-  2 % target; on 01 (a highway) the number of keyframes with a plane moves with one grey level of noise (4 to 11
-  of 21) and the ATE with it (1.6 to 6.0 m). Looser plane checks (inlier share 0.25, normal change 10°) let more
-  planes through, but worse ones (06: 0.58 → 1.46 m), and were not kept.
-- `noisy-gt` + height is worse than `noisy-gt` alone (demo 1.08 against 0.69 %, held-out 1.79 against 0.81 %):
-  the planes' short bias is larger than that prior's own scale error there. `tiny-synth` + height is better than
-  `tiny-synth` alone (demo 6.21 against 9.60 %, held-out 4.35 against 5.88 %), not within 3 %: the road
-  corrects the prior's scale, not its shapes, and those bend the trajectory at the default prior weight
-  (camera_height_prior_weight.md has the same runs at `--prior-alpha 0.02`).
+  two keyframes after the pair was made (`GroundOptions.lag`), then aligned on the pair's images through the
+  plane's homography (slam/plane_alignment.py). With the true relative poses, the flow alone put the synthetic
+  drives' road 2–15 % too far below the camera (DIS patches only translate and fall short of the road's stretched
+  motion) and the alignment 0.3 % (demo drive, median of 17 pairs); the monocular + height run on the demo drive
+  went from 1.97 to 0.57 % t_rel with it, the KITTI 06 head from 0.97 to 0.64 % of the path.
+- On the KITTI 01 head (a highway exit with a grass island and a banked ramp) the aligned planes sit 5–15 % too far
+  below the camera against its baselines, and the run ends 8.6 % short (4.71 % of the path; the flow's planes
+  had given 0.989 and 3.18 %, and moved from 1.6 to 6.0 m with one grey level of noise). Restricting the alignment
+  to the near road (8 or 15 camera heights) moved it by ±0.5 m either way, not kept. Not solved.
+- With a learned prior, the road's disagreement with the prior sets the prior's weight for the whole run
+  (`GroundOptions.prior_tolerance`): `tiny-synth`'s road is 20–37 % off on the demo drive, its weight drops to
+  about 5 %, and tiny-synth + height reaches 1.54 % t_rel there (alone 9.60 %) and 2.52 % on the held-out drive
+  (alone 5.88 %) at the default `--prior-alpha`. Rescaling each keyframe's prior to its road instead (as before)
+  gave 6.17 %: tiny-synth's depth is wrong in shape, not only in scale, so a road-fitted scale is wrong elsewhere.
+  `noisy-gt` + height beats `noisy-gt` alone on the demo drive (0.38 against 0.69 %), not on the held-out drive
+  (1.00 against 0.81 %).
+- Monocular + height on the held-out drive (12 m/s, keyframes 4–5 m apart) stays out of reach: the road's flow
+  over such baselines is mostly inconsistent forward-backward, 17 of 116 keyframes get a plane, and the monocular
+  tracking drifts between them. Looser plane checks accept wrong planes (facades: heights 3× off).
+- Cost: the planes take 13–16 % of the tracking time (ground s against tracking s; the alignment about a quarter
+  of it), over the 10 % asked.
 """
 
 
