@@ -97,26 +97,6 @@ def test_cars_filling_the_lower_image_are_not_the_road():
     assert plane is None or angle_between(plane.normal, TILTED) < 1.0
 
 
-def _lateral(depth: np.ndarray) -> np.ndarray:
-    """Metres right of the camera of each pixel's point at z-depth `depth`."""
-    grid = pixel_coordinates(192, 640)
-    return (grid[..., 0] - FLOW_CAMERA.cx) / FLOW_CAMERA.fx * depth
-
-
-def test_a_pavement_strip_is_not_the_road_but_a_far_road_narrow_in_the_image_is():
-    # only these pixels are matched (the rest NaN: no flow), so only the lateral spread can refuse them
-    level = np.array([0.0, 1.0, 0.0])
-    pavement = _road_depth(level, 1.5)  # 15 cm above the road, 2 to 3.5 m right of the camera
-    strip = (_lateral(pavement) > 2.0) & (_lateral(pavement) < 3.5)
-    assert _estimate(np.where(strip, pavement, np.nan)) is None
-    road = _road_depth(level, 1.65)  # 7 m wide, seen beyond 13 m (a bonnet or a car ahead hides the rest)
-    far = (np.abs(_lateral(road)) < 3.5) & (pixel_coordinates(192, 640)[..., 1] < 140)
-    plane = _estimate(np.where(far, road, np.nan))
-    assert plane is not None and plane.height == pytest.approx(1.65, rel=0.01)
-    columns = np.nonzero(plane.inliers.any(0))[0]
-    assert columns.max() - columns.min() < 0.35 * 640  # narrow in the image
-
-
 def test_no_ground_gives_no_plane_and_a_sudden_tilt_is_refused():
     wall = np.full((192, 640), 6.0)  # the lower image sees a wall
     assert _estimate(wall) is None

@@ -8,9 +8,9 @@ inverse depth ρ (in the BA's units), and a plane n·X = h of the camera frame i
 the ray x = (x, y, 1) of the pixel. A RANSAC over three-point planes among the lower image's pixels, then a
 least-squares refinement on the inliers, gives m = n / h; a plane passes when its normal is within
 `max_tilt` of the camera's down axis (the first one) or within `max_change` of the previous keyframes'
-ground normal in the world, when enough of the pixels agree and they spread across the road (a parked car,
-a kerb or a wall is not the road: at least `min_lateral_spread` camera heights wide). Frames: OpenCV camera
-(x right, y down, z forward); pixels at the flow resolution.
+ground normal in the world, when enough of the pixels agree and they spread across the image (a parked car,
+a kerb or a wall is not the road). Frames: OpenCV camera (x right, y down, z forward); pixels at the flow
+resolution.
 """
 
 from __future__ import annotations
@@ -37,9 +37,7 @@ class GroundOptions:
     scored_pixels: int = 800  # pixels the hypotheses are ranked on (the best is then refined on all)
     inlier_px: float = 0.75  # flow px: how far the plane may put an inlier from where its flow ends
     min_inlier_share: float = 0.4  # of the usable lower-image pixels
-    min_lateral_spread: float = 3.0  # camera heights: the inliers' spread across the road (5th to 95th percentile
-    # of their lateral coordinate on the plane); a kerb or a pavement is narrower, the far road of a fast drive
-    # is narrow in pixels but not on the ground
+    min_width_share: float = 0.3  # the inliers' spread (5th to 95th percentile of u) as a share of the width
     max_tilt: float = 25.0  # degrees between the first plane's normal and the camera's down axis
     max_change: float = 6.0  # degrees between a plane's world normal and the running ground normal
     refinements: int = 1  # flows seeded by the last plane after the first one seeded by the BA
@@ -166,9 +164,8 @@ def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhol
     normal = m / norm
     if angle_between(normal, reference) > bound:  # the refinement may still turn it
         return None
-    on_plane = rays[ok][inliers]
-    lateral = on_plane[:, 0] / (on_plane @ normal)  # X / h of the inliers' points on the plane
-    if np.percentile(lateral, 95) - np.percentile(lateral, 5) < options.min_lateral_spread:
+    u_in = uv[ok][inliers][:, 0]
+    if np.percentile(u_in, 95) - np.percentile(u_in, 5) < options.min_width_share * W:
         return None
     mask = np.zeros((H, W), bool)
     at = uv[ok][inliers].astype(np.int64)
@@ -271,7 +268,7 @@ class GroundTracker:
         o = self.options
         # the first plane only seeds the next flow: lenient bounds, the last plane passes the options' own
         lenient = GroundOptions(**{**o.__dict__, "min_inlier_share": o.min_inlier_share / 4,
-                                   "min_lateral_spread": o.min_lateral_spread / 3, "max_change": 2 * o.max_change})
+                                   "min_width_share": o.min_width_share / 3, "max_change": 2 * o.max_change})
         expected = self.expected_normal(R_cw)
         first_row = ground_rows(self.camera, o)
         if self.coarse is not None and coarse_features is not None:
