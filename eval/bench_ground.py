@@ -61,10 +61,10 @@ FINDINGS = """
   over such baselines is mostly inconsistent forward-backward, 17 of 116 keyframes get a plane, and the monocular
   tracking drifts between them. Looser plane checks accept wrong planes (facades: heights 3× off). The far road
   there is narrow in the image: measuring the inliers' spread across the road (3 camera heights) instead of
-  across the image gave 70 of 117 keyframes a plane and 7.2 % t_rel, with a height check on such narrow
-  planes 8.7 %, but the demo's monocular + height run then diverged at one of five camera heights 0.5 mm apart
-  (1.501 m: 18.9 % t_rel; the other four 0.43–0.60 %; with the image-width check all five 0.54–0.64 %); not
-  kept.
+  across the image gave 67 of 117 keyframes a plane and 7.16 % t_rel, but the demo's monocular + height run
+  diverged (18.69 %, 1.501 m); taking such narrow planes only when their height is within 10 % of the camera
+  height: held-out 8.7 %, and the demo diverged at one of five camera heights 0.5 mm apart (1.501 m: 18.9 %;
+  the other four 0.43–0.60 %; with the image-width check all five 0.54–0.64 %). Not kept.
 - Cost: the planes take 13–16 % of the tracking time (ground s against tracking s; the alignment about a quarter
   of it), over the 10 % asked.
 """
