@@ -149,7 +149,7 @@ def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhol
     if good.sum() < 30:
         return None
     uv = np.stack([u[good], v[good]], 1).astype(np.float64)
-    rays = np.stack([(uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy, np.ones(len(uv))], 1)
+    rays = camera.unproject(uv, np.ones(len(uv)))  # z = 1
     rho, pixels_per_rho, ok = triangulate_inverse_depth(rays, uv + sampled_flow[good], R, t, options.min_parallax,
                                                         camera)
     if ok.sum() < 30:

@@ -72,7 +72,7 @@ class _Level:
         v, u = np.nonzero(chosen)
         uv = np.stack([u, v], 1)
         c = self.camera
-        self.rays = np.stack([(uv[:, 0] - c.cx) / c.fx, (uv[:, 1] - c.cy) / c.fy, np.ones(len(uv))], 1)
+        self.rays = c.unproject(uv, np.ones(len(uv)))  # z = 1
         self.intensity = image_a[uv[:, 1], uv[:, 0]].astype(np.float64)
         gx_a, gy_a = _gradients(image_a)
         self.gradient_a = np.stack([gx_a[uv[:, 1], uv[:, 0]], gy_a[uv[:, 1], uv[:, 0]]], 1).astype(np.float64)
