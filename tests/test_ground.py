@@ -118,7 +118,7 @@ def test_a_plane_seen_from_the_other_frame():
     assert other.normal @ point_b == pytest.approx(other.height, abs=1e-12)
 
 
-def test_the_ground_and_depth_priors_are_one_quadratic_in_the_ba():
+def test_the_ground_and_depth_priors_are_one_log_residual_in_the_ba():
     buffer = KeyframeBuffer(2, 3, capacity=1)
     buffer.count = 1
     rng = np.random.default_rng(0)
@@ -127,12 +127,14 @@ def test_the_ground_and_depth_priors_are_one_quadratic_in_the_ba():
     buffer.ground[0], buffer.ground_alpha[0] = torch.from_numpy(rng.uniform(0.1, 1, (2, 3))), torch.tensor(
         [[0.5, 0, 0], [4, 1, 0]])
     prior, alpha = buffer.priors(torch.tensor([0]))
-    for d in (0.2, 0.7, 1.3):  # the two terms differ from the merged one by a constant in d
-        two = buffer.alpha[0] * (d - buffer.prior[0]) ** 2 + buffer.ground_alpha[0] * (d - buffer.ground[0]) ** 2
-        one = alpha[0] * (d - prior[0]) ** 2
+    for d in (0.2, 0.7, 1.3):  # the two terms differ from the merged one by a constant in log d
+        two = buffer.alpha[0] * (math.log(d) - buffer.prior[0].log()) ** 2 + \
+            buffer.ground_alpha[0] * (math.log(d) - buffer.ground[0].log()) ** 2
+        one = alpha[0] * (math.log(d) - prior[0].clamp(min=1e-12).log()) ** 2
         if d == 0.2:
             offset = two - one
-        torch.testing.assert_close(two - one, offset)
+        torch.testing.assert_close(torch.where(alpha[0] > 0, two - one, 0.0), torch.where(alpha[0] > 0, offset, 0.0))
+    torch.testing.assert_close(alpha[0], buffer.alpha[0] + buffer.ground_alpha[0])
     assert alpha[0, 0, 1] == 0 and prior[0, 0, 1] == 0
     assert buffer.constrains_scale(0, 0)
 

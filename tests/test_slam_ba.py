@@ -78,6 +78,21 @@ def test_metric_prior_recovers_the_scale_within_two_percent():
     assert np.isfinite(d.numpy()).all()
 
 
+def test_a_log_normal_prior_error_leaves_the_scale_unbiased():
+    # the prior off by a factor e^ε per pixel, ε ~ N(0, 0.3²): the translation the BA shares among the pixels
+    # is their geometric mean (measured 0.987–1.002 over these five worlds; weighting (d − p)² by 1 / p² gave
+    # 1.084–1.098, the e^{1.5σ²} bias)
+    for seed in range(5):
+        poses, disps, ii, jj, target, weight, g = _world(seed=seed)
+        prior = disps * torch.exp(0.3 * torch.randn(disps.shape, generator=g, dtype=torch.float64))
+        fixed = torch.tensor([True, False, False, False])
+        est, _, _ = dense_ba(poses, prior.clone(), INTR, ii, jj, target, weight, fixed, prior=prior,
+                             alpha=torch.full_like(prior, 0.5), options=BAOptions(iterations=15))
+        true_t = torch.linalg.norm(lie.matrix(lie.inverse(poses))[1:, :3, 3], dim=-1)
+        est_t = torch.linalg.norm(lie.matrix(lie.inverse(est))[1:, :3, 3], dim=-1)
+        assert abs(float((est_t / true_t).mean()) - 1) < 0.025
+
+
 def test_invalid_prior_values_are_ignored():
     poses, disps, ii, jj, target, weight, _ = _world(seed=2)
     prior = disps.clone()

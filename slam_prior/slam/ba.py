@@ -3,7 +3,10 @@
 Residual r = target − reproject(pose_i, pose_j, d_i), weighted per axis (and by a Huber factor).
 Damped Gauss–Newton: the inverse-depth block C is diagonal and is eliminated with the Schur
 complement, S = B − E C⁻¹ Eᵀ, a sparse 6N×6N system (pose_system.py). Where a depth prior is valid the
-residual α·(d − d_prior)² takes the place of the depth damping (DROID-SLAM's RGB-D mode).
+residual α·(log d − log d_prior)² takes the place of the depth damping (DROID-SLAM's RGB-D mode). In the log:
+a learned prior's error is multiplicative (log-normal about the truth), and the scale the BA shares among
+many pixels is then the geometric mean of their priors, unbiased; weighting (d − d_prior)² by 1 / d_prior²
+instead, the scale came out e^{1.5σ²} too large for a log error σ (9 % at σ = 0.3 on the test world).
 
 Written by hand because no library solves this structured problem on the CPU (DROID-SLAM's kernel is
 CUDA only). E is never formed: the depth of frame i appears only in the edges leaving i, so
@@ -129,7 +132,7 @@ def dense_ba(
     poses (N, 7) world-to-camera; disps (N, H, W) inverse depth; intrinsics [fx, fy, cx, cy] at the
     BA resolution; ii, jj (E,) edge source / target frames; target (E, H, W, 2) pixel coordinates in
     frame j; weight (E, H, W, 2) ≥ 0; fixed (N,) bool, poses held constant; prior (N, H, W) inverse
-    depth, 0 where invalid; alpha (N, H, W) prior weights; baselines: metric lengths of keyframe pairs'
+    depth, 0 where invalid; alpha (N, H, W) weights of the log residuals; baselines: metric lengths of keyframe pairs'
     translations (slam/baseline.py). Targets and weights are read per chunk of
     edges in `options.linearise_dtype` (they may be stored in float32); the rest is float64.
     """
@@ -154,9 +157,10 @@ def dense_ba(
         # no edges leave a frame: only the damping / prior acts on its inverse depth
         C = torch.full((N, P), opt.eta, dtype=f64)
         wd = torch.zeros(N, P, dtype=f64)
-        if prior is not None:
-            C = torch.where(alpha > 0, alpha, C)
-            wd = alpha * (prior - disps.reshape(N, P))
+        if prior is not None:  # Gauss–Newton on α(log d − log p)²: J = 1 / d
+            d = disps.reshape(N, P)
+            C = torch.where(has_prior, alpha / (d * d), C)
+            wd = torch.where(has_prior, alpha / d * torch.log(torch.where(has_prior, prior, d) / d), wd)
         cost = 0.0
         cached = {}
         for n, idx in enumerate(chunks):

@@ -28,7 +28,7 @@ from slam_prior.slam.plane_alignment import align_plane
 class GroundOptions:
     """How road planes are found and weighted (the camera height itself is `SlamConfig.camera_height`)."""
 
-    alpha: float = 2.0  # weight of the relative ground residual ((d − d_ground) / d_ground)² of a ground pixel
+    alpha: float = 2.0  # weight of a ground pixel's log residual (log d − log d_ground)²
     top: float = 0.1  # ground pixels lie below the principal point by this share of the image height
     sample_step: int = 2  # flow pixels between the sampled pixels
     min_parallax: float = 0.5  # flow px: a pixel's flow must move this much off the rotation-only flow
@@ -319,5 +319,5 @@ class GroundTracker:
             return None
         self.planes[a] = plane
         self.world_normals.append(R_cw.T @ plane.normal)
-        alpha = np.where(rho > 0, self.options.alpha / np.maximum(rho, 1e-9) ** 2, 0.0)
+        alpha = np.where(rho > 0, self.options.alpha, 0.0)
         return rho, alpha

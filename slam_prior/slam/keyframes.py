@@ -71,12 +71,17 @@ class KeyframeBuffer:
 
     def priors(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(prior inverse depth, weight) of keyframes `idx` for the BA: the depth prior and the ground prior as
-        one quadratic term, α₁(d − p₁)² + α₂(d − p₂)² = (α₁ + α₂)(d − p̄)² + const with p̄ their α-weighted
-        mean; α₁ is the depth prior's weight × `prior_trust`."""
+        one term in the log, α₁(l − l₁)² + α₂(l − l₂)² = (α₁ + α₂)(l − l̄)² + const for l = log d, with l̄ their
+        α-weighted mean; α₁ is the depth prior's weight × `prior_trust`."""
         a1, a2 = self.alpha[idx] * self.prior_trust, self.ground_alpha[idx]
         total = a1 + a2
-        mean = (a1 * self.prior[idx] + a2 * self.ground[idx]) / torch.where(total > 0, total, torch.ones_like(total))
-        return torch.where(total > 0, mean, torch.zeros_like(mean)), total
+        one = torch.ones_like(total)
+
+        def log(p, a):
+            return torch.where(a > 0, torch.log(torch.where(a > 0, p, one)), torch.zeros_like(p))
+
+        mean = (a1 * log(self.prior[idx], a1) + a2 * log(self.ground[idx], a2)) / torch.where(total > 0, total, one)
+        return torch.where(total > 0, torch.exp(mean), torch.zeros_like(mean)), total
 
     def constrains_scale(self, first: int, last: int) -> bool:
         """Whether a depth or ground prior fixes the metric scale of keyframes first..last."""

@@ -60,7 +60,7 @@ class SlamConfig:
     lost_after: int = 3  # consecutive unmatched frames (none of the recent keyframes matched) that start a new
     # segment; fewer are skipped (a blurred or glitched frame) and take their pose from the filler
     relocalise_keyframes: int = 4  # recent keyframes of the segment an unmatched frame is tried against
-    prior_alpha: float = 0.5  # weight of the relative prior residual ((d − d_prior) / d_prior)²
+    prior_alpha: float = 0.5  # weight of the prior's log residual (log d − log d_prior)²
     prior_confidence: bool = True  # scale the prior weight by the prediction's confidence when present
     camera_height: float | None = None  # m, the optical centre above the road it drives on: road planes then
     # hold the BA to metric scale (slam/ground.py); None: no ground constraint
@@ -256,7 +256,7 @@ class SlamSystem:
         conf_ba, _ = masked_area_resize(conf, valid, self.ba_camera.size)
         ok = (mass >= 0.5) & (inv_ba > 0)
         prior = np.where(ok, inv_ba, 0.0)
-        alpha = np.where(ok, self.config.prior_alpha * conf_ba / np.maximum(prior, 1e-9) ** 2, 0.0)
+        alpha = np.where(ok, self.config.prior_alpha * conf_ba, 0.0)
         return torch.from_numpy(prior), torch.from_numpy(alpha)
 
     # ------------------------------------------------------------------ tracking
