@@ -40,32 +40,33 @@ DRIVE_PRIORS = ("none", "tiny-synth", "noisy-gt")
 FINDINGS = """
 ## What the numbers say
 
+- The depth and ground priors enter the BA as log residuals α(log d − log p)², Huber beyond 0.2 (slam/ba.py;
+  before: (d − p)² weighted by 1 / p², which biases a shared scale by e^{1.5σ²} under a log-normal prior error,
+  [prior_noise_bias.md](prior_noise_bias.md)). Against the weighting before, on this table: KITTI 06 / 01 heads
+  + 1.65 m 0.64 / 4.71 → 0.61 / 4.56 % of the path; demo monocular + height 0.57 → 0.43 % t_rel, tiny-synth
+  9.60 → 5.31 %, tiny-synth + height 1.54 → 2.22 %, noisy-gt 0.69 → 0.81 %, noisy-gt + height 0.38 → 0.53 %;
+  held-out monocular + height 12.02 → 5.85 %, tiny-synth 5.88 → 5.53 %, tiny-synth + height 2.52 → 1.92 %,
+  noisy-gt 0.81 → 1.04 %, noisy-gt + height 1.00 → 1.37 %. The log residual without the Huber loss took the
+  held-out tiny-synth + height run to 4.54 % (4.78 % on one thread).
 - The road planes are fitted to the working-resolution flow of a keyframe pair under the BA's relative pose,
   two keyframes after the pair was made (`GroundOptions.lag`), then aligned on the pair's images through the
   plane's homography (slam/plane_alignment.py). With the true relative poses, the flow alone put the synthetic
   drives' road 2–15 % too far below the camera (DIS patches only translate and fall short of the road's stretched
-  motion) and the alignment 0.3 % (demo drive, median of 17 pairs); the monocular + height run on the demo drive
-  went from 1.97 to 0.57 % t_rel with it, the KITTI 06 head from 0.97 to 0.64 % of the path.
+  motion) and the alignment 0.3 % (demo drive, median of 17 pairs).
 - On the KITTI 01 head (a highway exit with a grass island and a banked ramp) the aligned planes sit 5–15 % too far
-  below the camera against its baselines, and the run ends 8.6 % short (4.71 % of the path; the flow's planes
-  had given 0.989 and 3.18 %, and moved from 1.6 to 6.0 m with one grey level of noise). Restricting the alignment
-  to the near road (8 or 15 camera heights) moved it by ±0.5 m either way, not kept. Not solved.
+  below the camera against its baselines, and the run ends 7 % short (4.56 % of the path). Restricting the
+  alignment to the near road (8 or 15 camera heights) moved it by ±0.5 m either way, not kept. Not solved.
 - With a learned prior, the road's disagreement with the prior sets the prior's weight for the whole run
-  (`GroundOptions.prior_tolerance`): `tiny-synth`'s road is 20–37 % off on the demo drive, its weight drops to
-  about 5 %, and tiny-synth + height reaches 1.54 % t_rel there (alone 9.60 %) and 2.52 % on the held-out drive
-  (alone 5.88 %) at the default `--prior-alpha`. Rescaling each keyframe's prior to its road instead (as before)
-  gave 6.17 %: tiny-synth's depth is wrong in shape, not only in scale, so a road-fitted scale is wrong elsewhere.
-  `noisy-gt` + height beats `noisy-gt` alone on the demo drive (0.38 against 0.69 %), not on the held-out drive
-  (1.00 against 0.81 %).
-- Monocular + height on the held-out drive (12 m/s, keyframes 4–5 m apart) stays out of reach: the road's flow
-  over such baselines is mostly inconsistent forward-backward, 17 of 116 keyframes get a plane, and the monocular
-  tracking drifts between them. Looser plane checks accept wrong planes (facades: heights 3× off). The far road
-  there is narrow in the image: measuring the inliers' spread across the road (3 camera heights) instead of
-  across the image gave 67 of 117 keyframes a plane and 7.16 % t_rel, but the demo's monocular + height run
-  diverged (18.69 %, 1.501 m); taking such narrow planes only when their height is within 10 % of the camera
-  height: held-out 8.7 %, and the demo diverged at one of five camera heights 0.5 mm apart (1.501 m: 18.9 %;
-  the other four 0.43–0.60 %; with the image-width check all five 0.54–0.64 %). Not kept.
-- Cost: the planes take 13–16 % of the tracking time (ground s against tracking s; the alignment about a quarter
+  (`GroundOptions.prior_tolerance`): `tiny-synth`'s road is 20–37 % off on the demo drive and its weight drops to
+  about 5 %. Rescaling each keyframe's prior to its road instead gave 6.17 % on the demo drive: tiny-synth's
+  depth is wrong in shape, not only in scale, so a road-fitted scale is wrong elsewhere. `noisy-gt` + height
+  beats `noisy-gt` alone on the demo drive, not on the held-out drive.
+- Monocular + height on the held-out drive (12 m/s, keyframes 4–5 m apart) stays over the target: the road's
+  flow over such baselines is mostly inconsistent forward-backward, 48 of 128 keyframes get a plane, and the
+  monocular tracking drifts between them. Looser plane checks accept wrong planes (facades: heights 3× off).
+  Measuring the inliers' spread across the road (3 camera heights) instead of across the image gave more planes
+  there, but the demo's monocular + height run diverged at one of five camera heights 0.5 mm apart. Not kept.
+- Cost: the planes take 8–17 % of the tracking time (ground s against tracking s; the alignment about a quarter
   of it), over the 10 % asked.
 """
 

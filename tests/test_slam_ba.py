@@ -93,6 +93,25 @@ def test_a_log_normal_prior_error_leaves_the_scale_unbiased():
         assert abs(float((est_t / true_t).mean()) - 1) < 0.025
 
 
+def test_the_huber_loss_bounds_a_prior_region_that_is_far_off():
+    # a fifth of every prior (the left columns) 3× too near, the rest exact: measured translation scale
+    # 0.925–0.928 with the Huber loss on the log residual, 0.760–0.770 with a plain log residual
+    def scale(prior_huber):
+        poses, disps, ii, jj, target, weight, _ = _world(seed=0)
+        prior = disps.clone()
+        prior[:, :, :5] *= 3.0
+        est, _, _ = dense_ba(poses, disps.clone(), INTR, ii, jj, target, weight,
+                             torch.tensor([True, False, False, False]), prior=prior,
+                             alpha=torch.full_like(prior, 0.5),
+                             options=BAOptions(iterations=15, prior_huber=prior_huber))
+        true_t = torch.linalg.norm(lie.matrix(lie.inverse(poses))[1:, :3, 3], dim=-1)
+        est_t = torch.linalg.norm(lie.matrix(lie.inverse(est))[1:, :3, 3], dim=-1)
+        return float((est_t / true_t).mean())
+
+    assert abs(scale(BAOptions().prior_huber) - 1) < 0.1
+    assert abs(scale(float("inf")) - 1) > 0.2
+
+
 def test_invalid_prior_values_are_ignored():
     poses, disps, ii, jj, target, weight, _ = _world(seed=2)
     prior = disps.clone()

@@ -3,10 +3,13 @@
 Residual r = target − reproject(pose_i, pose_j, d_i), weighted per axis (and by a Huber factor).
 Damped Gauss–Newton: the inverse-depth block C is diagonal and is eliminated with the Schur
 complement, S = B − E C⁻¹ Eᵀ, a sparse 6N×6N system (pose_system.py). Where a depth prior is valid the
-residual α·(log d − log d_prior)² takes the place of the depth damping (DROID-SLAM's RGB-D mode). In the log:
-a learned prior's error is multiplicative (log-normal about the truth), and the scale the BA shares among
-many pixels is then the geometric mean of their priors, unbiased; weighting (d − d_prior)² by 1 / d_prior²
-instead, the scale came out e^{1.5σ²} too large for a log error σ (9 % at σ = 0.3 on the test world).
+residual α·(log d − log d_prior)², under a Huber loss beyond `prior_huber`, takes the place of the depth damping
+(DROID-SLAM's RGB-D mode). In the log: a learned prior's error is multiplicative (log-normal about the truth),
+and the scale the BA shares among many pixels is then the geometric mean of their priors, unbiased; weighting
+(d − d_prior)² by 1 / d_prior² instead, the scale came out e^{1.5σ²} too large for a log error σ (9 % at σ = 0.3
+on the test world). The Huber loss: the log's curvature α / d² grows without bound where the BA puts a pixel
+far behind its prior; without it, the shipped tiny-synth (its depth 20–37 % off in places) took the held-out
+drive's scale 6 % short (eval/results/prior_noise_bias.md).
 
 Written by hand because no library solves this structured problem on the CPU (DROID-SLAM's kernel is
 CUDA only). E is never formed: the depth of frame i appears only in the edges leaving i, so
@@ -32,6 +35,7 @@ class BAOptions:
 
     iterations: int = 2
     huber_px: float = 2.0  # Huber threshold on the residual norm
+    prior_huber: float = 0.2  # Huber threshold on the prior's log residual |log d − log d_prior| (0.2: 22 % off)
     gate_ratio: float = 4.0  # pixels beyond this × their edge's median residual (and gate_px) are dropped:
     gate_px: float = 4.0  # moving objects (slam/robust.py); gate_ratio 0 turns it off
     lm: float = 1e-4  # Levenberg–Marquardt factor on the diagonals
@@ -157,10 +161,12 @@ def dense_ba(
         # no edges leave a frame: only the damping / prior acts on its inverse depth
         C = torch.full((N, P), opt.eta, dtype=f64)
         wd = torch.zeros(N, P, dtype=f64)
-        if prior is not None:  # Gauss–Newton on α(log d − log p)²: J = 1 / d
+        if prior is not None:  # Gauss–Newton on α·huber(log d − log p): J = 1 / d
             d = disps.reshape(N, P)
-            C = torch.where(has_prior, alpha / (d * d), C)
-            wd = torch.where(has_prior, alpha / d * torch.log(torch.where(has_prior, prior, d) / d), wd)
+            r = torch.log(torch.where(has_prior, prior, d) / d)
+            robust = alpha * torch.clamp(opt.prior_huber / r.abs().clamp(min=1e-12), max=1.0)
+            C = torch.where(has_prior, robust / (d * d), C)
+            wd = torch.where(has_prior, robust / d * r, wd)
         cost = 0.0
         cached = {}
         for n, idx in enumerate(chunks):
