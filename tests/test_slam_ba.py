@@ -34,6 +34,13 @@ def _pose_error(a, b):
     return float(lie.log(lie.compose(a, lie.inverse(b))).norm(dim=-1).max())
 
 
+def _translation_scale(est, poses):
+    """Mean ratio of the estimated to the true camera distances from the first camera (frames 1..N-1)."""
+    true_t = torch.linalg.norm(lie.matrix(lie.inverse(poses))[1:, :3, 3], dim=-1)
+    est_t = torch.linalg.norm(lie.matrix(lie.inverse(est))[1:, :3, 3], dim=-1)
+    return float((est_t / true_t).mean())
+
+
 def test_ba_recovers_poses_and_depths_from_exact_correspondences():
     poses, disps, ii, jj, target, weight, g = _world()
     noisy = lie.retract(poses, 0.01 * torch.randn(4, 6, generator=g, dtype=torch.float64))
@@ -71,9 +78,7 @@ def test_metric_prior_recovers_the_scale_within_two_percent():
     fixed = torch.tensor([True, False, False, False])
     est, d, _ = dense_ba(start, prior.clone().clamp(min=1e-3), INTR, ii, jj, target, weight, fixed,
                          prior=prior, alpha=torch.full_like(prior, 0.5), options=BAOptions(iterations=15))
-    true_t = torch.linalg.norm(lie.matrix(lie.inverse(poses))[1:, :3, 3], dim=-1)
-    est_t = torch.linalg.norm(lie.matrix(lie.inverse(est))[1:, :3, 3], dim=-1)
-    scale = float((est_t / true_t).mean())
+    scale = _translation_scale(est, poses)
     assert abs(scale - 1) < 0.02, scale
     assert np.isfinite(d.numpy()).all()
 
@@ -88,9 +93,7 @@ def test_a_log_normal_prior_error_leaves_the_scale_unbiased():
         fixed = torch.tensor([True, False, False, False])
         est, _, _ = dense_ba(poses, prior.clone(), INTR, ii, jj, target, weight, fixed, prior=prior,
                              alpha=torch.full_like(prior, 0.5), options=BAOptions(iterations=15))
-        true_t = torch.linalg.norm(lie.matrix(lie.inverse(poses))[1:, :3, 3], dim=-1)
-        est_t = torch.linalg.norm(lie.matrix(lie.inverse(est))[1:, :3, 3], dim=-1)
-        assert abs(float((est_t / true_t).mean()) - 1) < 0.025
+        assert abs(_translation_scale(est, poses) - 1) < 0.025
 
 
 def test_the_huber_loss_bounds_a_prior_region_that_is_far_off():
@@ -104,9 +107,7 @@ def test_the_huber_loss_bounds_a_prior_region_that_is_far_off():
                              torch.tensor([True, False, False, False]), prior=prior,
                              alpha=torch.full_like(prior, 0.5),
                              options=BAOptions(iterations=15, prior_huber=prior_huber))
-        true_t = torch.linalg.norm(lie.matrix(lie.inverse(poses))[1:, :3, 3], dim=-1)
-        est_t = torch.linalg.norm(lie.matrix(lie.inverse(est))[1:, :3, 3], dim=-1)
-        return float((est_t / true_t).mean())
+        return _translation_scale(est, poses)
 
     assert abs(scale(BAOptions().prior_huber) - 1) < 0.1
     assert abs(scale(float("inf")) - 1) > 0.2

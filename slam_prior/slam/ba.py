@@ -8,8 +8,8 @@ residual α·(log d − log d_prior)², under a Huber loss beyond `prior_huber`,
 and the scale the BA shares among many pixels is then the geometric mean of their priors, unbiased; weighting
 (d − d_prior)² by 1 / d_prior² instead, the scale came out e^{1.5σ²} too large for a log error σ (9 % at σ = 0.3
 on the test world). The Huber loss: the log's curvature α / d² grows without bound where the BA puts a pixel
-far behind its prior; without it, the shipped tiny-synth (its depth 20–37 % off in places) took the held-out
-drive's scale 6 % short (eval/results/prior_noise_bias.md).
+far behind its prior; without it, the held-out drive's tiny-synth + camera height run (tiny-synth's depth is
+20–37 % off in places) went from 2.52 to 4.54 % t_rel (eval/results/prior_noise_bias.md).
 
 Written by hand because no library solves this structured problem on the CPU (DROID-SLAM's kernel is
 CUDA only). E is never formed: the depth of frame i appears only in the edges leaving i, so
