@@ -67,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, default=Path("eval/results/prior_frames.md"))
     parser.add_argument("--vit-small", action="store_true", help="also time ViT-S end to end on KITTI 06")
     parser.add_argument("--vit-small-only", action="store_true", help="only the ViT-S rows")
+    parser.add_argument("--sequences", nargs="+", metavar="NAME", help="only the sequences whose name starts so")
     args = parser.parse_args(argv)
     text = markdown_header("The depth prior on every frame or only on the keyframes",
                            script_command("eval/bench_prior_frames.py", argv))
@@ -77,6 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         text = markdown_header("ViT-S end to end with the prior on every frame, the keyframes, a smaller input",
                                script_command("eval/bench_prior_frames.py", argv))
     for name, folder, options, prior in () if args.vit_small_only else CASES:
+        if args.sequences and not any(name.startswith(prefix) for prefix in args.sequences):
+            continue
         if not folder.is_dir():
             print(f"{folder} not found: {name} skipped", file=sys.stderr)
             continue

@@ -54,6 +54,7 @@ CASES = {
                        KITTI_CAMERA_HEIGHT),
     "tum-gt": (REAL / "tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "gt", False, None),
     "tum-none": (REAL / "tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "none", False, None),
+    "tum-tiny-synth": (REAL / "tum_fr1_rpy_head", {"kind": "tum", "camera": "fr1"}, "tiny-synth", False, None),
     "demo-tiny-synth": (DEMO, {"kind": "kitti"}, "tiny-synth", True, None),
     "demo-none": (DEMO, {"kind": "kitti"}, "none", True, None),
     "demo-gt": (DEMO, {"kind": "kitti"}, "gt", True, None),

@@ -40,6 +40,7 @@ from slam_prior.mapping.prior_depth import CorrectedPriorDepths, KeyframePriors
 from slam_prior.prefetch import PendingPrediction, frames_with_predictions
 from slam_prior.priors import Prior, make_prior
 from slam_prior.progress import Progress
+from slam_prior.reused_prior import PredictionStore, RecordingPrior, ReusingPrior
 from slam_prior.slam import SlamConfig, SlamResult, SlamSystem
 from slam_prior.types import Frame, Trajectory
 from slam_prior.viz import NullVisualizer, Visualizer, make_visualizer
@@ -435,30 +436,46 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     settings = {"map": options.map, "voxel_size": options.voxel_size, "map_depth": options.map_depth,
                 "map_size": options.map_size, **(extra_settings or {})}
 
-    def track(frames, corrected: bool, visualizer: Visualizer | None) -> RunSummary:
-        return run_slam(frames, options.prior, options.slam, out, seed=options.seed, progress=options.progress,
+    named = {"prior": options.prior} if isinstance(options.prior, str) else {}  # not the wrappers' names below
+
+    def track(frames, corrected: bool, visualizer: Visualizer | None, prior=options.prior) -> RunSummary:
+        return run_slam(frames, prior, options.slam, out, seed=options.seed, progress=options.progress,
                         visualizer=visualizer, device=options.device, prefetch=options.prefetch,
                         precision=options.precision, prior_frames=options.prior_frames, prior_size=options.prior_size,
-                        extra_settings={**settings, "rolling_shutter": options.rolling_shutter,
+                        extra_settings={**settings, **named, "rolling_shutter": options.rolling_shutter,
                                         "rolling_shutter_corrected": corrected})
 
+    store = None
     try:
         if options.rolling_shutter > 0:
             # a first pass for the rotation rates; its (uncorrected) run folder stays if it is interrupted
             logger.info("rolling shutter (readout %.3f s): a first tracking pass for the rotation rates",
                         options.rolling_shutter)
-            first = track(frames, False, None)
+            prior = (make_prior(options.prior, seed=options.seed, device=options.device, precision=options.precision,
+                                input_size=options.prior_size)  # loaded once for both passes
+                     if isinstance(options.prior, str) else options.prior)
+            if prior is not None and options.prior_frames == "keyframes":  # the second pass reuses these
+                store = PredictionStore()
+                first = track(frames, False, None, RecordingPrior(prior, store))
+            else:
+                first = track(frames, False, None, prior)
             if first.interrupted:
                 summary = first
             else:
                 if first.keyframe_priors is not None:
                     first.keyframe_priors.close()
-                frames = UnrolledFrames(frames, angular_velocities(first.trajectory), options.rolling_shutter)
+                omegas = angular_velocities(first.trajectory)
+                frames = UnrolledFrames(frames, omegas, options.rolling_shutter)
+                if store is not None:
+                    prior = ReusingPrior(prior, store, {index: omegas[n] for index, n in first.positions.items()},
+                                         options.rolling_shutter)
                 logger.info("rolling shutter: the second tracking pass, on frames corrected for those rates")
-        if summary is None:
-            summary = track(frames, options.rolling_shutter > 0, viz)
-            if options.rolling_shutter > 0:
-                summary.prior_frames += first.prior_frames  # the prior ran in both passes
+                summary = track(frames, True, viz, prior)
+                # the prior's runs over both passes (a reused prediction is not a run)
+                summary.prior_frames = first.prior_frames + (prior.fresh if store is not None else
+                                                             summary.prior_frames)
+        else:
+            summary = track(frames, False, viz)
         viz.log_trajectory("estimate", summary.trajectory)
         written = (write_map(summary, frames, options.voxel_size, out, viz, options.map_depth, options.map_size)
                    if options.map else None)
@@ -481,6 +498,8 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
         viz.close()
         if summary is not None and summary.keyframe_priors is not None:
             summary.keyframe_priors.close()
+        if store is not None:
+            store.close()
     if summary.interrupted:
         raise KeyboardInterrupt
     return PipelineResult(summary, mesh, metrics)

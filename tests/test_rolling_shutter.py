@@ -6,8 +6,14 @@ import pytest
 
 from slam_prior.camera import Pinhole
 from slam_prior.errors import SlamPriorError
-from slam_prior.geometry.rolling_shutter import UnrolledFrames, angular_velocities, unroll_frame, unrolling_maps
-from slam_prior.types import Frame, Trajectory
+from slam_prior.geometry.rolling_shutter import (
+    UnrolledFrames,
+    angular_velocities,
+    unroll_frame,
+    unroll_prediction,
+    unrolling,
+)
+from slam_prior.types import DepthPrediction, Frame, Trajectory
 
 CAM = Pinhole(300.0, 300.0, 159.5, 119.5, 320, 240)
 
@@ -50,7 +56,8 @@ def test_one_rate_per_frame_is_required():
 
 def test_maps_are_the_identity_on_the_middle_row_and_a_rotation_elsewhere():
     omega, readout = np.array([0.0, 2.0, 0.0]), 0.03
-    map_x, map_y = unrolling_maps(CAM, omega, readout)
+    correction = unrolling(CAM, omega, readout)
+    map_x, map_y = correction.map_x, correction.map_y
     u = np.arange(CAM.width)
     np.testing.assert_allclose(map_x[CAM.height // 2], u, atol=1e-4)
     row = 10
@@ -93,8 +100,45 @@ def test_a_simulated_rolling_shutter_image_is_corrected_to_the_global_shutter_on
         return np.abs(image[inner].astype(float) - global_shutter[inner].astype(float)).mean()
 
     assert error(corrected.rgb) < 0.2 * error(captured)
-    assert corrected.gt_depth.shape == frame.gt_depth.shape and corrected.gt_depth[inner].min() == 2.0
+    # the depth moves into the middle row's frame: ±1.4 % here (exactly: the sphere test below)
+    assert corrected.gt_depth.shape == frame.gt_depth.shape
+    np.testing.assert_allclose(corrected.gt_depth[inner], 2.0, rtol=0.02)
     assert unroll_frame(frame, omega, 0.0) is frame  # a global shutter: nothing to do
+
+
+def sphere_view(radius: float):
+    """Depth (z, metres) and normals (facing the camera) of a sphere of `radius` centred on the camera, seen
+    from any orientation: a rotation about the centre leaves the view the same, so the corrected image must
+    show exactly this view again."""
+    uv = CAM.pixel_grid()
+    rays = np.stack([(uv[..., 0] - CAM.cx) / CAM.fx, (uv[..., 1] - CAM.cy) / CAM.fy, np.ones(uv.shape[:2])], -1)
+    length = np.linalg.norm(rays, axis=-1)
+    return (radius / length).astype(np.float32), (-rays / length[..., None]).astype(np.float32)
+
+
+@pytest.mark.parametrize("omega", [[0.0, 3.0, 0.0], [1.5, -1.0, 2.0]])
+def test_an_unrolled_prediction_is_the_depth_and_normals_in_the_middle_rows_frame(omega):
+    depth, normal = sphere_view(5.0)
+    captured = DepthPrediction(depth=depth, normal=normal, confidence=np.ones_like(depth), kappa=depth.copy())
+    correction = unrolling(CAM, np.array(omega), 0.03)
+    corrected = unroll_prediction(captured, correction)
+    inner = (slice(20, -20), slice(20, -20))
+    # nearest-neighbour sampling moves a pixel by ≤ 0.5 px: z changes by < 0.1 % there, a normal by < 0.1°
+    np.testing.assert_allclose(corrected.depth[inner], depth[inner], rtol=1e-3)
+    np.testing.assert_allclose(corrected.normal[inner], normal[inner], atol=2e-3)
+    # without the change of frame the rows far from the middle would be off by percents and degrees
+    off = np.abs(cv_nearest(depth, correction)[inner] / depth[inner] - 1).max()
+    assert off > 0.01
+    assert corrected.confidence[inner].min() == 1.0 and corrected.kappa.shape == depth.shape
+    # the ground-truth depth of a frame is moved the same way
+    frame = Frame(0, 0.0, np.zeros((CAM.height, CAM.width, 3), np.uint8), CAM, gt_depth=depth)
+    np.testing.assert_array_equal(unroll_frame(frame, np.array(omega), 0.03).gt_depth, corrected.depth)
+
+
+def cv_nearest(values, correction):
+    import cv2
+
+    return cv2.remap(values, correction.map_x, correction.map_y, cv2.INTER_NEAREST)
 
 
 def test_unrolled_frames_read_lazily_with_one_rate_per_frame():

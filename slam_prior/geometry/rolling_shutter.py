@@ -16,7 +16,7 @@ after a first tracking pass; see `pipeline.run_pipeline`.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -25,7 +25,7 @@ import torch
 
 from slam_prior.camera import Pinhole
 from slam_prior.errors import SlamPriorError
-from slam_prior.types import Frame, Trajectory
+from slam_prior.types import DepthPrediction, Frame, Trajectory
 
 MAX_RATE = 10.0  # rad/s (~570°/s); larger rates come from a tracking restart, not from the camera
 
@@ -58,28 +58,64 @@ def angular_velocities(trajectory: Trajectory) -> np.ndarray:
     return rates
 
 
-def unrolling_maps(camera: Pinhole, omega: np.ndarray, readout: float) -> tuple[np.ndarray, np.ndarray]:
-    """cv2.remap maps (float32 H×W each) that take a rolling-shutter image to the middle row's orientation."""
+@dataclass(frozen=True)
+class Unrolling:
+    """The correction of one rolling-shutter frame. Row v of the corrected image looks along d (z = 1) in the
+    middle row's camera frame; the captured row v looked along R_v d, R_v = exp(−[ω]× t_v)."""
+
+    map_x: np.ndarray  # H×W float32: the captured image's column each corrected pixel reads (cv2.remap)
+    map_y: np.ndarray  # H×W float32: its row
+    depth_ratio: np.ndarray  # H×W float32: z in the middle row's frame over z in the captured row's, 1 / (R_v d)_z
+    rotations: np.ndarray  # H×3×3 float64: R_v of each corrected row (captured-row frame ← middle-row frame)
+
+
+def unrolling(camera: Pinhole, omega: np.ndarray, readout: float) -> Unrolling:
+    """The maps that take a rolling-shutter image (and per-pixel geometry) to the middle row's orientation."""
     h, w = camera.height, camera.width
     times = (np.arange(h) - h / 2) / h * readout
     k = camera.K
-    homographies = k @ _so3_exp(-np.outer(times, omega)) @ np.linalg.inv(k)  # one per row, H×3×3
+    rotations = _so3_exp(-np.outer(times, omega))
+    homographies = k @ rotations @ np.linalg.inv(k)  # one per row, H×3×3
     uv = camera.pixel_grid()
     pixels = np.stack([uv[..., 0], uv[..., 1], np.ones((h, w))], axis=1)  # H×3×W
-    source = homographies @ pixels
-    return (source[:, 0] / source[:, 2]).astype(np.float32), (source[:, 1] / source[:, 2]).astype(np.float32)
+    source = homographies @ pixels  # its third row is (R_v d)_z: K's third row is (0, 0, 1)
+    return Unrolling((source[:, 0] / source[:, 2]).astype(np.float32), (source[:, 1] / source[:, 2]).astype(np.float32),
+                     (1.0 / source[:, 2]).astype(np.float32), rotations)
+
+
+def unroll_depth(depth: np.ndarray, correction: Unrolling) -> np.ndarray:
+    """A captured frame's z-depth (metres, 0 = invalid) at the corrected pixels, in the middle row's frame
+    (nearest neighbour: no depth mixed across an edge)."""
+    source = cv2.remap(depth, correction.map_x, correction.map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                       borderValue=0)
+    return (source * correction.depth_ratio).astype(np.float32)
+
+
+def unroll_prediction(prediction: DepthPrediction, correction: Unrolling) -> DepthPrediction:
+    """A depth prediction made on the captured image, moved to the corrected one: depth as `unroll_depth`,
+    normals rotated into the middle row's frame, confidence and kappa resampled (nearest)."""
+
+    def resample(values: np.ndarray | None) -> np.ndarray | None:
+        if values is None:
+            return None
+        return cv2.remap(values, correction.map_x, correction.map_y, cv2.INTER_NEAREST,
+                         borderMode=cv2.BORDER_REPLICATE)
+
+    normal = resample(prediction.normal)
+    if normal is not None:  # n_middle = R_vᵀ n_captured, row by row
+        normal = np.einsum("vij,vwi->vwj", correction.rotations, normal).astype(np.float32)
+    return DepthPrediction(depth=unroll_depth(prediction.depth, correction), normal=normal,
+                           confidence=resample(prediction.confidence), kappa=resample(prediction.kappa))
 
 
 def unroll_frame(frame: Frame, omega: np.ndarray, readout: float) -> Frame:
-    """The frame with its image (bilinear) and ground-truth depth (nearest) corrected for a camera-frame
+    """The frame with its image (bilinear) and ground-truth depth (`unroll_depth`) corrected for a camera-frame
     angular velocity `omega` (rad/s) and a row readout time `readout` (s); other fields unchanged."""
     if readout == 0 or not np.any(omega):
         return frame
-    map_x, map_y = unrolling_maps(frame.intrinsics, np.asarray(omega, dtype=np.float64), readout)
-    rgb = cv2.remap(frame.rgb, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    depth = frame.gt_depth
-    if depth is not None:
-        depth = cv2.remap(depth, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    correction = unrolling(frame.intrinsics, np.asarray(omega, dtype=np.float64), readout)
+    rgb = cv2.remap(frame.rgb, correction.map_x, correction.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    depth = None if frame.gt_depth is None else unroll_depth(frame.gt_depth, correction)
     return replace(frame, rgb=rgb, gt_depth=depth)
 
 
