@@ -8,9 +8,11 @@
 # Extra arguments go to the `tiny-synth` run of `slam-prior run`. The table comes from eval/demo_table.py
 # (`--results eval/results/demo.md` records it with the machine, as the README quotes it).
 set -euo pipefail
+trap 'jobs -p | xargs -r kill 2>/dev/null' EXIT  # a failed run stops the one beside it
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 SP=.venv/bin/slam-prior
+SIDE="env OMP_NUM_THREADS=1 $SP"  # the runs side by side, one core each
 DATA=runs/demo/data
 OUT=runs/demo/run
 MONO=runs/demo/run_monocular
@@ -22,11 +24,18 @@ if [ ! -f "$DATA/poses/00.txt" ] || ! grep -q '"truth"' "$SYNTH_JSON"; then  # o
 fi
 HEIGHT=$(.venv/bin/python -c 'import sys; from slam_prior.synthetic.kitti_writer import synthetic_camera_height as h
 print(h(sys.argv[1]))' "$DATA/sequences/00")
-"$SP" run "$DATA/sequences/00" --prior none --no-map --out "$MONO"
+# Two runs at a time: a run tracks on one core (slam_prior/threads.py), so a second run fills the other.
+# The comparison runs print nothing but errors; the last pair shows the main run's progress.
+echo "tracking the drive monocular and with the ground-truth depth, side by side"
+$SIDE -q run "$DATA/sequences/00" --prior none --no-map --out "$MONO" & MONO_PID=$!
+$SIDE -q run "$DATA/sequences/00" --prior gt --no-map --out "$GT" & GT_PID=$!
+wait "$MONO_PID"; wait "$GT_PID"
 # the road checks tiny-synth's depth and lowers its weight where it disagrees (docs/inputs.md, camera height)
-"$SP" run "$DATA/sequences/00" --prior tiny-synth --camera-height "$HEIGHT" --no-map --out "$HEIGHT_RUN"
-"$SP" run "$DATA/sequences/00" --prior gt --no-map --out "$GT"
-"$SP" run "$DATA/sequences/00" --prior tiny-synth --out "$OUT" --viewer "rerun:$OUT/view.rrd" "$@"
+echo "tracking the drive with tiny-synth and the camera height in the background, and with tiny-synth here"
+$SIDE -q run "$DATA/sequences/00" --prior tiny-synth --camera-height "$HEIGHT" --no-map --out "$HEIGHT_RUN" \
+    & HEIGHT_PID=$!
+$SIDE run "$DATA/sequences/00" --prior tiny-synth --out "$OUT" --viewer "rerun:$OUT/view.rrd" "$@"
+wait "$HEIGHT_PID"
 .venv/bin/python eval/demo_table.py runs/demo
 echo "outputs in $OUT: trajectory_kitti.txt, trajectory_tum.txt, map_mesh.ply, metrics.json, plots/;"
 echo "watch the run with: .venv/bin/rerun $OUT/view.rrd"

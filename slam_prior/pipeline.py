@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
+import torch
 import yaml
 
 from slam_prior.errors import SlamPriorError
@@ -42,6 +43,7 @@ from slam_prior.priors import Prior, make_prior
 from slam_prior.progress import Progress
 from slam_prior.reused_prior import PredictionStore, RecordingPrior, ReusingPrior
 from slam_prior.slam import SlamConfig, SlamResult, SlamSystem
+from slam_prior.threads import TRACKING_THREADS, on_threads, torch_threads
 from slam_prior.types import Frame, Trajectory
 from slam_prior.viz import NullVisualizer, Visualizer, make_visualizer
 
@@ -145,8 +147,16 @@ def run_slam(
         raise SlamPriorError(f"prior frames {prior_frames!r}: use one of {', '.join(PRIOR_FRAMES)}")
     on_demand = prior_frames == "keyframes"
     predicted = 0
+    # the tracking on one torch thread, a prediction it asks for and the final BA on the caller's count; with
+    # "all" the prior runs beside the tracking in the prefetch worker, and both keep the caller's count (one setting
+    # per process)
+    network_threads = torch.get_num_threads()
+    if on_demand and predict is not None:
+        predict = on_threads(predict, network_threads)
+    tracking_threads = TRACKING_THREADS if on_demand else network_threads
     stream = frames_with_predictions(frames, predict, prefetch, batch, on_demand)
     with (closing(stream),  # closing stops the worker
+          torch_threads(tracking_threads),
           Progress(total=len(frames), unit="frame", desc="slam", enabled=progress) as bar):
         try:
             for n, (frame, prediction, waited) in enumerate(stream):
@@ -178,7 +188,7 @@ def run_slam(
                 raise
             interrupted = True
             logger.warning("interrupted after %d of %d frames: finishing those", len(positions), len(frames))
-    result = system.terminate()
+    result = system.terminate()  # the final BA's larger solves gain from the caller's threads
     trajectory = result.trajectory.relative_to_first()
     ground_truth, gt_frames = ground_truth_at(trajectory, gt_poses)
     fps = len(positions) / max(result.stats["track_seconds"], 1e-9)
