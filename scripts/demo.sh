@@ -12,7 +12,10 @@ trap 'jobs -p | xargs -r kill 2>/dev/null' EXIT  # a failed run stops the one be
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 SP=.venv/bin/slam-prior
-SIDE="env OMP_NUM_THREADS=1 $SP"  # the runs side by side, one core each
+# two runs at a time, each on half the cores: a run tracks on one thread (slam_prior/threads.py), so two fill
+# two cores; more threads than cores would make the depth networks' threads fight (eval/results/demo.md)
+HALF=$(( $(nproc) / 2 > 0 ? $(nproc) / 2 : 1 ))
+side() { OMP_NUM_THREADS="$HALF" "$SP" "$@"; }
 DATA=runs/demo/data
 OUT=runs/demo/run
 MONO=runs/demo/run_monocular
@@ -24,18 +27,18 @@ if [ ! -f "$DATA/poses/00.txt" ] || ! grep -q '"truth"' "$SYNTH_JSON"; then  # o
 fi
 HEIGHT=$(.venv/bin/python -c 'import sys; from slam_prior.synthetic.kitti_writer import synthetic_camera_height as h
 print(h(sys.argv[1]))' "$DATA/sequences/00")
-# Two runs at a time: a run tracks on one core (slam_prior/threads.py), so a second run fills the other.
-# The comparison runs print nothing but errors; the last pair shows the main run's progress.
+# The comparison runs print nothing but errors. `wait -n` returns as the first of a pair ends: a failed run ends
+# the script (set -e) and the trap stops the other. The main run stays in the foreground, so that Ctrl-C reaches
+# it and it writes what it tracked (background jobs of a script ignore Ctrl-C).
 echo "tracking the drive monocular and with the ground-truth depth, side by side"
-$SIDE -q run "$DATA/sequences/00" --prior none --no-map --out "$MONO" & MONO_PID=$!
-$SIDE -q run "$DATA/sequences/00" --prior gt --no-map --out "$GT" & GT_PID=$!
-wait "$MONO_PID"; wait "$GT_PID"
+side -q run "$DATA/sequences/00" --prior none --no-map --out "$MONO" &
+side -q run "$DATA/sequences/00" --prior gt --no-map --out "$GT" &
+wait -n; wait -n
 # the road checks tiny-synth's depth and lowers its weight where it disagrees (docs/inputs.md, camera height)
-echo "tracking the drive with tiny-synth and the camera height in the background, and with tiny-synth here"
-$SIDE -q run "$DATA/sequences/00" --prior tiny-synth --camera-height "$HEIGHT" --no-map --out "$HEIGHT_RUN" \
-    & HEIGHT_PID=$!
-$SIDE run "$DATA/sequences/00" --prior tiny-synth --out "$OUT" --viewer "rerun:$OUT/view.rrd" "$@"
-wait "$HEIGHT_PID"
+echo "tracking the drive with tiny-synth and the camera height, and with tiny-synth alone (shown)"
+side -q run "$DATA/sequences/00" --prior tiny-synth --camera-height "$HEIGHT" --no-map --out "$HEIGHT_RUN" &
+side run "$DATA/sequences/00" --prior tiny-synth --out "$OUT" --viewer "rerun:$OUT/view.rrd" "$@"
+wait -n
 .venv/bin/python eval/demo_table.py runs/demo
 echo "outputs in $OUT: trajectory_kitti.txt, trajectory_tum.txt, map_mesh.ply, metrics.json, plots/;"
 echo "watch the run with: .venv/bin/rerun $OUT/view.rrd"

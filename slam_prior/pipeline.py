@@ -465,7 +465,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
                                 input_size=options.prior_size)  # loaded once for both passes
                      if isinstance(options.prior, str) else options.prior)
             if prior is not None and options.prior_frames == "keyframes":  # the second pass reuses these
-                store = PredictionStore()
+                store = PredictionStore(normals=options.viewer is not None)  # the view shows them
                 first = track(frames, False, None, RecordingPrior(prior, store))
             else:
                 first = track(frames, False, None, prior)

@@ -9,44 +9,36 @@ on a frame; a frame first a keyframe in the second pass is predicted on its corr
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import numpy as np
 
 from slam_prior.geometry.rolling_shutter import unroll_prediction, unrolling
+from slam_prior.io.npz_folder import NpzFolder
 from slam_prior.prefetch import Predict
 from slam_prior.types import DepthPrediction, Frame
 
-FIELDS = ("depth", "normal", "confidence", "kappa")
-
 
 class PredictionStore:
-    """Predictions by frame index in a temporary folder (a long run keeps hundreds: not held in memory); depth
-    float32, the other maps float16."""
+    """Predictions by frame index on disk (`NpzFolder`): depth float32 and confidence float16, what the tracking and
+    the map read; normals float16 only with `normals` (the live view shows them); kappa, which a run does not
+    read, is not kept."""
 
-    def __init__(self) -> None:
-        self._folder = tempfile.TemporaryDirectory(prefix="slam_prior_predictions_")
-        self.indices: set[int] = set()
+    def __init__(self, normals: bool = False) -> None:
+        self.fields = ("depth", "confidence") + (("normal",) if normals else ())
+        self._store = NpzFolder("slam_prior_predictions_")
 
     def put(self, frame_index: int, prediction: DepthPrediction) -> None:
         arrays = {name: np.asarray(getattr(prediction, name), np.float32 if name == "depth" else np.float16)
-                  for name in FIELDS if getattr(prediction, name) is not None}
-        np.savez(self._path(frame_index), **arrays)
-        self.indices.add(int(frame_index))
+                  for name in self.fields if getattr(prediction, name) is not None}
+        self._store.save(frame_index, **arrays)
 
     def get(self, frame_index: int) -> DepthPrediction | None:
-        if int(frame_index) not in self.indices:
+        if int(frame_index) not in self._store.indices:
             return None
-        with np.load(self._path(frame_index)) as data:
-            return DepthPrediction(**{name: data[name].astype(np.float32) for name in FIELDS if name in data})
+        return DepthPrediction(**{name: values.astype(np.float32)
+                                  for name, values in self._store.load(frame_index).items()})
 
     def close(self) -> None:
-        self._folder.cleanup()
-        self.indices.clear()
-
-    def _path(self, frame_index: int) -> Path:
-        return Path(self._folder.name) / f"{int(frame_index)}.npz"
+        self._store.close()
 
 
 class RecordingPrior:

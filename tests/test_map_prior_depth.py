@@ -71,7 +71,7 @@ def test_stored_priors_come_back_at_the_working_resolution():
     np.testing.assert_allclose(maps[0][2:, 2:], truth[2:, 2:], rtol=0.01)
     with pytest.raises(TypeError):
         maps[0:1]
-    folder = store._folder.name
+    folder = store._store.path
     store.close()
     assert not os.path.exists(folder)
 

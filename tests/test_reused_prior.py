@@ -26,19 +26,25 @@ def frame(index: int, seed: int) -> Frame:
                  gt_depth=rng.uniform(1.0, 9.0, (CAM.height, CAM.width)).astype(np.float32))
 
 
-def test_the_store_keeps_each_map_with_depth_exact():
-    store = PredictionStore()
+def test_the_store_keeps_depth_exact_and_the_maps_a_run_reads():
     rng = np.random.default_rng(0)
     depth = rng.uniform(0.5, 80.0, (8, 10)).astype(np.float32)
     normal = rng.normal(size=(8, 10, 3)).astype(np.float32)
-    store.put(7, DepthPrediction(depth=depth, normal=normal, confidence=depth / 80))
-    store.put(9, DepthPrediction(depth=depth))
-    back = store.get(7)
-    np.testing.assert_array_equal(back.depth, depth)
-    np.testing.assert_allclose(back.normal, normal, rtol=1e-3, atol=1e-3)  # float16
-    assert back.kappa is None and store.get(9).normal is None and store.get(8) is None
-    store.close()
-    assert store.get(7) is None
+    full = DepthPrediction(depth=depth, normal=normal, confidence=depth / 80, kappa=depth)
+    for keeps_normals in (False, True):
+        store = PredictionStore(normals=keeps_normals)
+        store.put(7, full)
+        store.put(9, DepthPrediction(depth=depth))
+        back = store.get(7)
+        np.testing.assert_array_equal(back.depth, depth)
+        np.testing.assert_allclose(back.confidence, depth / 80, rtol=1e-3)  # float16
+        assert back.kappa is None and store.get(9).confidence is None and store.get(8) is None
+        if keeps_normals:
+            np.testing.assert_allclose(back.normal, normal, rtol=1e-3, atol=1e-3)
+        else:
+            assert back.normal is None
+        store.close()
+        assert store.get(7) is None
 
 
 def test_a_reused_prediction_equals_the_prediction_on_the_corrected_frame():
@@ -68,6 +74,8 @@ def sequence_dir(tmp_path_factory):
 
 
 def test_a_rolling_shutter_run_asks_the_prior_once_a_frame_and_tracks_as_before(sequence_dir, tmp_path, monkeypatch):
+    import torch
+
     import slam_prior.pipeline as pipeline
 
     asked = []
@@ -79,15 +87,21 @@ def test_a_rolling_shutter_run_asks_the_prior_once_a_frame_and_tracks_as_before(
         return predict
 
     monkeypatch.setattr(pipeline, "make_prior", counting_prior)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # "all" tracks on the caller's count: make it the one "keyframes" tracks on
     runs = {}
-    for prior_frames in ("keyframes", "all"):  # "all" predicts every frame in both passes: nothing reused
-        asked.clear()
-        options = PipelineOptions(prior="gt", slam=SlamConfig(), progress=False, map=False, rolling_shutter=0.004,
-                                  prior_frames=prior_frames)
-        result = run_pipeline(open_dataset(sequence_dir, kind="kitti"), options, tmp_path / prior_frames)
-        runs[prior_frames] = result, list(asked)
+    try:
+        for prior_frames in ("keyframes", "all"):  # "all" predicts every frame in both passes: nothing reused
+            asked.clear()
+            options = PipelineOptions(prior="gt", slam=SlamConfig(), progress=False, map=False,
+                                      rolling_shutter=0.03, prior_frames=prior_frames)
+            frames = open_dataset(sequence_dir, kind="kitti", start=2)  # frame indices 2–9 at positions 0–7
+            runs[prior_frames] = run_pipeline(frames, options, tmp_path / prior_frames), list(asked)
+    finally:
+        torch.set_num_threads(threads)
     (reusing, asked_reusing), (predicting, asked_all) = runs["keyframes"], runs["all"]
-    assert len(asked_reusing) == len(set(asked_reusing)) < len(asked_all) == 20
+    assert len(asked_reusing) == len(set(asked_reusing)) < len(asked_all) == 16
+    assert set(asked_reusing) >= set(reusing.summary.result.keyframe_indices.tolist())
     metrics = json.loads((tmp_path / "keyframes" / "metrics.json").read_text())
     assert metrics["speed"]["prior_frames"] == len(asked_reusing)
     # the ground truth moved onto the corrected image is the corrected image's ground truth: the same run

@@ -60,8 +60,9 @@ def angular_velocities(trajectory: Trajectory) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Unrolling:
-    """The correction of one rolling-shutter frame. Row v of the corrected image looks along d (z = 1) in the
-    middle row's camera frame; the captured row v looked along R_v d, R_v = exp(−[ω]× t_v)."""
+    """The correction of one rolling-shutter frame. A pixel of row v of the corrected image looks along d (z = 1) in
+    the middle row's camera frame; it is read from the captured image along R_v d, R_v = exp(−[ω]× t_v), with the
+    time t_v of the corrected row, not of the captured row it lands on (first order, see the module's note)."""
 
     map_x: np.ndarray  # H×W float32: the captured image's column each corrected pixel reads (cv2.remap)
     map_y: np.ndarray  # H×W float32: its row

@@ -11,15 +11,14 @@ r: a gross prior error, a moving object) or whose prior confidence is low are le
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
 
 from slam_prior.geometry.resample import mean_inverse_depth
+from slam_prior.io.npz_folder import NpzFolder
 from slam_prior.types import DepthPrediction
 
 
@@ -121,12 +120,15 @@ def corrected_prior_depth(prior_depth: np.ndarray, confidence: np.ndarray | None
 
 class KeyframePriors:
     """The prior's depth (and confidence) of the frames that became keyframes, at the working resolution,
-    float16 in a temporary folder (a KITTI-length run has thousands of keyframes: not held in memory)."""
+    float16 on disk (`NpzFolder`: a KITTI-length run has thousands of keyframes)."""
 
     def __init__(self, size: tuple[int, int]) -> None:
         self.size = size  # (W, H) working resolution
-        self._folder = tempfile.TemporaryDirectory(prefix="slam_prior_keyframe_priors_")
-        self.indices: set[int] = set()
+        self._store = NpzFolder("slam_prior_keyframe_priors_")
+
+    @property
+    def indices(self) -> set[int]:
+        return self._store.indices
 
     def put(self, frame_index: int, prediction: DepthPrediction) -> None:
         depth = np.asarray(prediction.depth, dtype=np.float64)
@@ -137,23 +139,18 @@ class KeyframePriors:
         if prediction.confidence is not None:
             confidence = np.asarray(prediction.confidence, dtype=np.float32)
             arrays["confidence"] = cv2.resize(confidence, self.size, interpolation=cv2.INTER_AREA).astype(np.float16)
-        np.savez(self._path(frame_index), **arrays)
-        self.indices.add(int(frame_index))
+        self._store.save(frame_index, **arrays)
 
     def get(self, frame_index: int) -> tuple[np.ndarray, np.ndarray | None]:
-        with np.load(self._path(frame_index)) as data:
-            confidence = data["confidence"].astype(np.float32) if "confidence" in data else None
-            return data["depth"].astype(np.float32), confidence
+        data = self._store.load(frame_index)
+        confidence = data["confidence"].astype(np.float32) if "confidence" in data else None
+        return data["depth"].astype(np.float32), confidence
 
     def covers(self, frame_indices: Sequence[int]) -> bool:
         return len(frame_indices) > 0 and all(int(i) in self.indices for i in frame_indices)
 
     def close(self) -> None:
-        self._folder.cleanup()
-        self.indices.clear()
-
-    def _path(self, frame_index: int) -> Path:
-        return Path(self._folder.name) / f"{int(frame_index)}.npz"
+        self._store.close()
 
 
 class CorrectedPriorDepths(Sequence):
