@@ -446,7 +446,8 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
     settings = {"map": options.map, "voxel_size": options.voxel_size, "map_depth": options.map_depth,
                 "map_size": options.map_size, **(extra_settings or {})}
 
-    named = {"prior": options.prior} if isinstance(options.prior, str) else {}  # not the wrappers' names below
+    # the prior's own name, not that of the wrappers a rolling-shutter run puts around it
+    named = {"prior": options.prior if isinstance(options.prior, str) else getattr(options.prior, "__name__", "custom")}
 
     def track(frames, corrected: bool, visualizer: Visualizer | None, prior=options.prior) -> RunSummary:
         return run_slam(frames, prior, options.slam, out, seed=options.seed, progress=options.progress,
