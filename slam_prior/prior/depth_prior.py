@@ -145,9 +145,7 @@ class DepthPrior:
         with torch.inference_mode(), autocast(self.device, self.precision):
             out = self.model(batch, all_iterations=False)
         keys = ("depth", "confidence", "normal", "kappa")
-        # contiguous: the upsampling in `restore` runs its NCHW kernel, not the slower channels-last one (its
-        # rounding differs from the channels-last kernel's by ~1e-7 relative)
-        return {k: out[k].float().cpu().contiguous() for k in keys}, layouts
+        return {k: out[k].float().cpu() for k in keys}, layouts
 
     def restore(self, outputs: dict, layouts: list[recipe.Layout], cameras: list[Pinhole]) -> list[DepthPrediction]:
         """The inverse of the pre-processing for each image of a `predict_canonical` batch."""
