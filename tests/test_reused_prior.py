@@ -15,6 +15,7 @@ from slam_prior.priors import ground_truth_prior
 from slam_prior.reused_prior import PredictionStore, RecordingPrior, ReusingPrior
 from slam_prior.slam import SlamConfig
 from slam_prior.synthetic import make_sequence, write_kitti_layout
+from slam_prior.threads import TRACKING_THREADS, torch_threads
 from slam_prior.types import DepthPrediction, Frame
 
 CAM = Pinhole(300.0, 300.0, 159.5, 119.5, 320, 240)
@@ -74,8 +75,6 @@ def sequence_dir(tmp_path_factory):
 
 
 def test_a_rolling_shutter_run_asks_the_prior_once_a_frame_and_tracks_as_before(sequence_dir, tmp_path, monkeypatch):
-    import torch
-
     import slam_prior.pipeline as pipeline
 
     asked = []
@@ -87,18 +86,15 @@ def test_a_rolling_shutter_run_asks_the_prior_once_a_frame_and_tracks_as_before(
         return predict
 
     monkeypatch.setattr(pipeline, "make_prior", counting_prior)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # "all" tracks on the caller's count: make it the one "keyframes" tracks on
     runs = {}
-    try:
+    # "all" tracks on the caller's count: make it the one "keyframes" tracks on
+    with torch_threads(TRACKING_THREADS):
         for prior_frames in ("keyframes", "all"):  # "all" predicts every frame in both passes: nothing reused
             asked.clear()
             options = PipelineOptions(prior="gt", slam=SlamConfig(), progress=False, map=False,
                                       rolling_shutter=0.03, prior_frames=prior_frames)
             frames = open_dataset(sequence_dir, kind="kitti", start=2)  # frame indices 2–9 at positions 0–7
             runs[prior_frames] = run_pipeline(frames, options, tmp_path / prior_frames), list(asked)
-    finally:
-        torch.set_num_threads(threads)
     (reusing, asked_reusing), (predicting, asked_all) = runs["keyframes"], runs["all"]
     assert len(asked_reusing) == len(set(asked_reusing)) < len(asked_all) == 16
     assert set(asked_reusing) >= set(reusing.summary.result.keyframe_indices.tolist())

@@ -138,18 +138,14 @@ class CountingPrior:
 
 
 def test_the_prior_runs_only_on_keyframes_and_the_result_is_the_same(tmp_path):
-    import torch
+    from slam_prior.threads import TRACKING_THREADS, torch_threads
 
     seq = frames(Street(1), drive(10), camera=SMALL)
     config = SlamConfig(height=96, keyframe_flow=2.0)
     every, keyframes_only = CountingPrior(), CountingPrior()
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # "all" tracks on the caller's count: make it the one "keyframes" tracks on
-    try:
+    with torch_threads(TRACKING_THREADS):  # "all" tracks on the caller's count: make it the one "keyframes" tracks on
         a = run_slam(seq, every, config, progress=False, prior_frames="all")
         b = run_slam(seq, keyframes_only, config, progress=False, prior_frames="keyframes")
-    finally:
-        torch.set_num_threads(threads)
     assert every.frames == list(range(10)) and a.prior_frames == 10
     assert keyframes_only.frames == list(b.result.keyframe_indices) and b.prior_frames == len(keyframes_only.frames)
     assert len(keyframes_only.frames) < 10
