@@ -500,6 +500,11 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
             metrics["speed"] = speed_summary(summary)
             if "loops" in summary.result.stats:
                 metrics["loops"] = loop_metrics(summary)
+            if options.slam.vertical_lines:
+                stats = summary.result.stats
+                metrics["vertical"] = {"keyframes_with_vertical": stats["vertical_keyframes"],
+                                       "share": stats["vertical_keyframes"] / max(stats["keyframes"], 1),
+                                       "seconds": stats["vertical_seconds"]}
             if "ground" in summary.result.stats:
                 metrics["ground"] = summary.result.stats["ground"]
                 if metrics["ground"]["heights"]:

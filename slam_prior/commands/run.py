@@ -28,7 +28,7 @@ RUN_OPTIONS = {"prior": ("prior", "none"), "seed": ("seed", 0), "map": ("map", T
 # option -> SlamConfig field (None: keep the replayed or default config's value)
 SLAM_OPTIONS = {"keyframe_flow": "keyframe_flow", "flow_preset": "flow_preset", "prior_alpha": "prior_alpha",
                 "global_ba": "run_global_ba", "prior_confidence": "prior_confidence", "camera_height": "camera_height",
-                "loop_closure": "close_loops"}
+                "loop_closure": "close_loops", "vertical_lines": "vertical_lines"}
 ON_OFF = argparse.BooleanOptionalAction
 
 
@@ -58,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     slam.add_argument("--loop-closure", action=ON_OFF,
                       help="close loops while tracking when the camera comes back to a place (default on; runs with "
                            "a metric scale only: a depth prior or --camera-height)")
+    slam.add_argument("--vertical-lines", action=ON_OFF,
+                      help="hold each keyframe's camera to the world's vertical seen in its image's vertical lines "
+                           "(facades, poles, door frames): no pitch or roll drift along a drive (default off)")
     slam.add_argument("--prefetch", action=ON_OFF,
                       help="predict the next frames' depth in a thread while the current one is tracked (default "
                            "on), or in the tracking thread (a network predicts 4 frames per pass either way)")

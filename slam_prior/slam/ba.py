@@ -27,6 +27,7 @@ from slam_prior.geometry.projective import reproject
 from slam_prior.slam.baseline import Baselines, linearise_baselines
 from slam_prior.slam.pose_system import PoseSystem
 from slam_prior.slam.robust import robust_weights
+from slam_prior.slam.verticals import Verticals, linearise_verticals
 
 
 @dataclass
@@ -130,6 +131,7 @@ def dense_ba(
     alpha: torch.Tensor | None = None,
     options: BAOptions | None = None,
     baselines: Baselines | None = None,
+    verticals: Verticals | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, float]:
     """Run Gauss–Newton iterations; return (poses, disps, weighted cost at the last linearisation).
 
@@ -137,8 +139,8 @@ def dense_ba(
     BA resolution; ii, jj (E,) edge source / target frames; target (E, H, W, 2) pixel coordinates in
     frame j; weight (E, H, W, 2) ≥ 0; fixed (N,) bool, poses held constant; prior (N, H, W) inverse
     depth, 0 where invalid; alpha (N, H, W) weights of the log residuals; baselines: metric lengths of keyframe pairs'
-    translations (slam/baseline.py). Targets and weights are read per chunk of
-    edges in `options.linearise_dtype` (they may be stored in float32); the rest is float64.
+    translations (slam/baseline.py); verticals: measured up directions (slam/verticals.py). Targets and weights are
+    read per chunk of edges in `options.linearise_dtype` (they may be stored in float32); the rest is float64.
     """
     opt = options or BAOptions()
     f64 = torch.float64
@@ -198,6 +200,12 @@ def dense_ba(
             rhs.index_add_(0, baselines.ii, g[:, :6])
             rhs.index_add_(0, baselines.jj, g[:, 6:])
             cost += float(baselines.weight * (r * r).sum())
+        if verticals is not None and len(verticals.index):
+            r, J, robust = linearise_verticals(poses, verticals)
+            wJt = (verticals.weight * robust)[:, None, None] * J.transpose(1, 2)
+            S.add(verticals.index, verticals.index, wJt @ J)
+            rhs.index_add_(0, verticals.index, -(wJt @ r[..., None])[..., 0])
+            cost += float((verticals.weight * robust * (r * r).sum(1)).sum())
         dx = S.solve(rhs, free, opt.lm)
         back = torch.zeros(N, P, dtype=f64)
         for n, idx in enumerate(chunks):

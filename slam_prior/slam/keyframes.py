@@ -14,7 +14,8 @@ class KeyframeBuffer:
     metric prior, scale-free without); prior: prior inverse depth, 0 where invalid; alpha: prior weight;
     ground / ground_alpha: the same for the road plane at the camera's height (slam/ground.py), kept apart
     from the depth prior so that the map and the monocular checks see only the latter; the BA takes both
-    (`priors`).
+    (`priors`); up: the world's up direction measured in each keyframe's image (camera frame, NaN where none;
+    slam/verticals.py), held by the BA when `vertical_prior` is set.
     """
 
     def __init__(self, height: int, width: int, capacity: int = 64):
@@ -26,6 +27,8 @@ class KeyframeBuffer:
         self.alpha = torch.zeros(capacity, height, width, dtype=torch.float64)
         self.ground = torch.zeros(capacity, height, width, dtype=torch.float64)
         self.ground_alpha = torch.zeros(capacity, height, width, dtype=torch.float64)
+        self.up = torch.full((capacity, 3), float("nan"), dtype=torch.float64)
+        self.vertical_prior = None  # VerticalPriorOptions: the BA holds keyframes to the measured up directions
         self.prior_trust = 1.0  # factor on every depth-prior weight the BA sees (the road's check, slam/ground.py)
         self.baselines: list[tuple[int, int, float]] = []  # (a, b, metric length of the pair's translation)
         self.frame_index: list[int] = []
@@ -40,11 +43,13 @@ class KeyframeBuffer:
     def _grow(self) -> None:
         extra = len(self.poses)
         self.poses = torch.cat([self.poses, lie.identity(extra)])
+        self.up = torch.cat([self.up, torch.full_like(self.up, float("nan"))])
         for name in ("disps", "prior", "alpha", "ground", "ground_alpha"):
             old = getattr(self, name)
             setattr(self, name, torch.cat([old, torch.zeros_like(old)]))
 
-    def append(self, frame_index, timestamp, segment, features, pose, disps, prior=None, alpha=None) -> int:
+    def append(self, frame_index, timestamp, segment, features, pose, disps, prior=None, alpha=None,
+               up=None) -> int:
         """Add a keyframe and return its buffer index."""
         if self.count == len(self.poses):
             self._grow()
@@ -53,6 +58,7 @@ class KeyframeBuffer:
         self.disps[k] = disps
         self.prior[k] = 0 if prior is None else prior
         self.alpha[k] = 0 if alpha is None else alpha
+        self.up[k] = float("nan") if up is None else torch.as_tensor(up, dtype=torch.float64)
         self.frame_index.append(int(frame_index))
         self.timestamp.append(float(timestamp))
         same_segment = k > 0 and self.segment[-1] == int(segment)
@@ -86,6 +92,15 @@ class KeyframeBuffer:
     def constrains_scale(self, first: int, last: int) -> bool:
         """Whether a depth or ground prior fixes the metric scale of keyframes first..last."""
         return bool((self.alpha[first:last + 1] > 0).any() or (self.ground_alpha[first:last + 1] > 0).any())
+
+    def vertical_constraints(self, last: int):
+        """The measured up directions of keyframes 0..last as `slam.verticals.Verticals` (buffer indices), or
+        None (not asked for, or none measured)."""
+        if self.vertical_prior is None:
+            return None
+        from slam_prior.slam.verticals import vertical_constraints
+
+        return vertical_constraints(self.poses[: last + 1], self.up[: last + 1], self.vertical_prior)
 
     def baseline_constraints(self, weight: float):
         """The metric baseline lengths as `slam.baseline.Baselines` (buffer indices)."""

@@ -20,6 +20,7 @@ from slam_prior.errors import SlamPriorError
 from slam_prior.geometry import lie
 from slam_prior.geometry.projective import reproject
 from slam_prior.geometry.resample import masked_area_resize, mean_inverse_depth
+from slam_prior.geometry.vertical import vertical_direction
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.backend import BackendOptions, global_ba
 from slam_prior.slam.correspondence import CorrespondenceSource, DisFlow, DisFlowOptions
@@ -32,6 +33,7 @@ from slam_prior.slam.loops import LoopCloser, LoopOptions
 from slam_prior.slam.motion_filter import Motion, MotionFilter, chained_seed
 from slam_prior.slam.se3_library import se3_library
 from slam_prior.slam.two_view import TwoViewOptions, fit_two_view
+from slam_prior.slam.verticals import VerticalPriorOptions
 from slam_prior.types import DepthPrediction, Frame, Trajectory
 
 logger = logging.getLogger(__name__)
@@ -65,6 +67,8 @@ class SlamConfig:
     camera_height: float | None = None  # m, the optical centre above the road it drives on: road planes then
     # hold the BA to metric scale (slam/ground.py); None: no ground constraint
     ground: GroundOptions = field(default_factory=GroundOptions)
+    vertical_lines: bool = False  # hold each keyframe to the world's vertical seen in its lines (slam/verticals.py)
+    vertical: VerticalPriorOptions = field(default_factory=VerticalPriorOptions)
     close_loops: bool = True  # loop closure while tracking (slam/loops.py; runs with a metric scale only)
     loops: LoopOptions = field(default_factory=LoopOptions)
     run_global_ba: bool = True  # global BA at terminate()
@@ -199,8 +203,8 @@ class SlamSystem:
         self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
                       "unmatched_frames": 0, "relocalised": 0, "waited_for_parallax": 0,
                       "started_without_parallax": 0, "ground_planes": 0, "ground_rejected": 0,
-                      "ground_seconds": 0.0, "loop_seconds": 0.0, "track_seconds": 0.0,
-                      "track_cpu_seconds": 0.0}
+                      "ground_seconds": 0.0, "vertical_keyframes": 0, "vertical_seconds": 0.0, "loop_seconds": 0.0,
+                      "track_seconds": 0.0, "track_cpu_seconds": 0.0}
 
     # ------------------------------------------------------------------ set-up
     def _setup(self, camera: Pinhole) -> None:
@@ -211,6 +215,7 @@ class SlamSystem:
         self.ba_camera = camera.resize(width // c.ba_stride, c.height // c.ba_stride)
         self.intrinsics = self.ba_camera.as_tensor()
         self.buffer = KeyframeBuffer(self.ba_camera.height, self.ba_camera.width)
+        self.buffer.vertical_prior = c.vertical if c.vertical_lines else None
         self.graph = FactorGraph(self.buffer, self.source, self.intrinsics)
         self.frontend = Frontend(self.graph, c.frontend, c.ba)
         self.motion = MotionFilter(self.source, self.intrinsics, c.ba)
@@ -296,7 +301,8 @@ class SlamSystem:
         prior, alpha = self._prior(self._resolve(prediction))
         last = self.buffer.count - 1 if self.buffer.count else None
         disps = self._initial_disps(prior, last)
-        k = self.buffer.append(frame.index, frame.timestamp, self.segment, features, pose, disps, prior, alpha)
+        k = self.buffer.append(frame.index, frame.timestamp, self.segment, features, pose, disps, prior, alpha,
+                               self._vertical(rgb))
         if self.ground is not None:
             self.ground.add_image(k, rgb)
         if self.loop_closer is not None:
@@ -305,6 +311,16 @@ class SlamSystem:
             self.stats["loop_seconds"] += time.perf_counter() - began
         self.stats["keyframes"] += 1
         return k
+
+    def _vertical(self, rgb: np.ndarray) -> np.ndarray | None:
+        """The world's up direction in the working image's camera frame, when asked for and seen."""
+        if not self.config.vertical_lines:
+            return None
+        began = time.perf_counter()
+        estimate = vertical_direction(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), self.camera, self.config.vertical.lines)
+        self.stats["vertical_seconds"] += time.perf_counter() - began
+        self.stats["vertical_keyframes"] += estimate is not None
+        return None if estimate is None else estimate.up
 
     def _ground_prior(self, k: int) -> None:
         """The road plane of keyframe a = k − 1 − `GroundOptions.lag` from the pair (a, a + 1) as a ground
