@@ -26,20 +26,23 @@ def _world_to_camera(T_wc: np.ndarray) -> torch.Tensor:
     return lie.from_matrix(torch.from_numpy(np.linalg.inv(T_wc)))
 
 
-def _buffer(second_pass_z: list[float], drift: np.ndarray, metric: bool = True, units: float = 1.0) -> FactorGraph:
+def _buffer(second_pass_z: list[float], drift: np.ndarray | list[np.ndarray], metric: bool = True,
+            units: float = 1.0) -> FactorGraph:
     """Keyframes at z = 0, 1, … (first pass) and then at `second_pass_z` (truth), the latter placed by the
-    estimate with the error T_wc(estimate) = T_wc(truth) · `drift`; depths exact at the BA resolution. Without
+    estimate with the error T_wc(estimate) = T_wc(truth) · `drift` (one, or one per second-pass keyframe); depths
+    exact at the BA resolution. Without
     `metric`, no prior, and the second pass drifted in scale: its depths and positions `units` times the truth."""
     street = Street(seed=4)
     source = DisFlow(DisFlowOptions(preset=0))
     buffer = KeyframeBuffer(BA_CAMERA.height, BA_CAMERA.width)
     truth = [pose(0.2 * np.sin(0.3 * z), float(z)) for z in range(FIRST_PASS)]
     truth += [pose(0.2 * np.sin(0.3 * z), z, yaw=0.02) for z in second_pass_z]
+    drifts = drift if isinstance(drift, list) else [drift] * len(second_pass_z)
     for k, T_wc in enumerate(truth):
         rgb, depth = street.render(T_wc, CAMERA)
         inverse, mass = mean_inverse_depth(depth.astype(np.float64), depth > 0, BA_CAMERA.size)
         disps = torch.from_numpy(np.where(mass > 0.5, inverse, 0.02))
-        estimate = T_wc @ drift if k >= FIRST_PASS else T_wc.copy()
+        estimate = T_wc @ drifts[k - FIRST_PASS] if k >= FIRST_PASS else T_wc.copy()
         if k >= FIRST_PASS:
             estimate[:3, 3] *= units
             disps = disps / units
@@ -97,6 +100,19 @@ def test_a_return_that_only_the_estimate_makes_is_rejected():
     assert closer.summary()["accepted"] == 0 and closer.summary()["pairs"] == []
     assert closer.summary()["rejected"] >= 1
     torch.testing.assert_close(b.poses, before)
+
+
+def test_the_last_keyframe_is_looked_at_within_the_wait_after_a_rejected_candidate():
+    # keyframe 34 is truly 12 m down the street but believed back at the start: rejected, and the next keyframes
+    # wait; keyframe 35, the run's last, is truly back at the start
+    graph = _buffer([12.5, 0.5], [pose(0.0, -12.0), _drift(0.6, np.radians(1.5))])
+    closer = LoopCloser(graph, LoopOptions(), BAOptions())
+    assert not closer.check(FIRST_PASS) and closer.rejected >= 1
+    assert not closer.check(FIRST_PASS + 1)  # within the wait
+    assert closer.check(FIRST_PASS + 1, last=True)
+    (old, new), = closer.summary()["pairs"]
+    assert new == FIRST_PASS + 1 and old <= 2
+    assert not closer.check(FIRST_PASS + 1, last=True)  # looked at once
 
 
 def test_without_a_metric_scale_a_loop_found_by_appearance_is_closed_in_sim3():

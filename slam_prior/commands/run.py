@@ -60,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            "a metric scale only: a depth prior or --camera-height)")
     slam.add_argument("--vertical-lines", action=ON_OFF,
                       help="hold each keyframe's camera to the world's vertical seen in its image's vertical lines "
-                           "(facades, poles, door frames): no pitch or roll drift along a drive (default off)")
+                           "(facades, poles, door frames): no pitch or roll drift along a drive (default on)")
     slam.add_argument("--prefetch", action=ON_OFF,
                       help="predict the next frames' depth in a thread while the current one is tracked (default "
                            "on), or in the tracking thread (a network predicts 4 frames per pass either way)")

@@ -105,7 +105,9 @@ class LoopCloser:
         self.rejected = 0
         self.corrections: list[tuple[np.ndarray, np.ndarray]] = []  # keyframe centres before / after each closure,
         # world frame (taken by a live view: SlamSystem.take_new_loops)
-        self._quiet_until = -1
+        self._cooldown_until = -1  # no loop is looked for before this keyframe: one was just closed
+        self._retry_until = -1  # or a candidate was just rejected
+        self._last_checked = -1
         self.places = PlaceIndex() if options.appearance else None
         self._image_scale = 1.0  # image pixels per BA pixel of the indexed keyframes
         self._similar: dict[int, list[tuple[int, float]]] = {}  # keyframe -> its most similar older keyframes
@@ -120,12 +122,16 @@ class LoopCloser:
         self._similar[k] = self.places.query(k, self.graph.buffer.segment_start(k), k - o.min_gap, o.similar)
         self._similar.pop(k - 2, None)
 
-    def check(self, k: int) -> bool:
-        """Look for a loop of keyframe k; close it and return True when one is accepted."""
+    def check(self, k: int, last: bool = False) -> bool:
+        """Look for a loop of keyframe k; close it and return True when one is accepted. The `last` keyframe of a
+        run is looked at within the wait after a rejected candidate too: a drive that ends where it began comes
+        back in its last keyframes, and no later one would look."""
         o, b = self.options, self.graph.buffer
         start = b.segment_start(k)
-        if k < self._quiet_until or k - start <= o.min_gap:
+        if (k <= self._last_checked or k < self._cooldown_until or (k < self._retry_until and not last)
+                or k - start <= o.min_gap):
             return False
+        self._last_checked = k
         metric = b.constrains_scale(start, k)
         candidates = self._candidates(k, start, metric)
         for j in candidates:
@@ -134,10 +140,10 @@ class LoopCloser:
                 self.rejected += 1
                 continue
             self._close(loop, start)
-            self._quiet_until = k + o.cooldown
+            self._cooldown_until = k + o.cooldown
             return True
         if candidates:
-            self._quiet_until = k + o.retry
+            self._retry_until = k + o.retry
         return False
 
     def _candidates(self, k: int, start: int, metric: bool) -> list[int]:

@@ -67,7 +67,7 @@ class SlamConfig:
     camera_height: float | None = None  # m, the optical centre above the road it drives on: road planes then
     # hold the BA to metric scale (slam/ground.py); None: no ground constraint
     ground: GroundOptions = field(default_factory=GroundOptions)
-    vertical_lines: bool = False  # hold each keyframe to the world's vertical seen in its lines (slam/verticals.py)
+    vertical_lines: bool = True  # hold each keyframe to the world's vertical seen in its lines (slam/verticals.py)
     vertical: VerticalPriorOptions = field(default_factory=VerticalPriorOptions)
     close_loops: bool = True  # loop closure while tracking (slam/loops.py; runs with a metric scale only)
     loops: LoopOptions = field(default_factory=LoopOptions)
@@ -177,6 +177,14 @@ def _from_dict(cls, data: dict, where: str):
     return cls(**values)
 
 
+def working_camera(camera: Pinhole, config: SlamConfig) -> Pinhole:
+    """The camera of the images the SLAM tracks: `config.height` rows, the width keeping the aspect, rounded to
+    whole BA pixels."""
+    stride = config.ba_stride
+    width = max(stride, round(camera.width * config.height / camera.height / stride) * stride)
+    return camera.resize(width, config.height)
+
+
 def _camera_to_world(poses_cw: torch.Tensor) -> np.ndarray:
     """World-to-camera poses (N, 7) -> camera-to-world matrices (N, 4, 4) float64."""
     return lie.matrix(lie.inverse(poses_cw)).numpy().astype(np.float64)
@@ -209,10 +217,9 @@ class SlamSystem:
     # ------------------------------------------------------------------ set-up
     def _setup(self, camera: Pinhole) -> None:
         c = self.config
-        width = max(c.ba_stride, round(camera.width * c.height / camera.height / c.ba_stride) * c.ba_stride)
         self.input_camera = camera
-        self.camera = camera.resize(width, c.height)
-        self.ba_camera = camera.resize(width // c.ba_stride, c.height // c.ba_stride)
+        self.camera = working_camera(camera, c)
+        self.ba_camera = camera.resize(self.camera.width // c.ba_stride, c.height // c.ba_stride)
         self.intrinsics = self.ba_camera.as_tensor()
         self.buffer = KeyframeBuffer(self.ba_camera.height, self.ba_camera.width)
         self.buffer.vertical_prior = c.vertical if c.vertical_lines else None
@@ -549,6 +556,10 @@ class SlamSystem:
         if not self.records:
             raise SlamPriorError("SlamSystem.terminate: no frames were tracked; call track() first")
         start = time.perf_counter()
+        if self.loop_closer is not None and self.buffer.count:
+            began = time.perf_counter()
+            self.loop_closer.check(self.buffer.count - 1, last=True)
+            self.stats["loop_seconds"] += time.perf_counter() - began
         if self.config.run_global_ba:
             global_ba(self.graph, self.config.global_ba, self.config.ba)
         poses_cw = fill(self.records, self.buffer, self.source, self.intrinsics, self.config.refine_filled, self.se3,
