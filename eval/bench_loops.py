@@ -22,7 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from slam_prior.evaluation.report import markdown_header, script_command
+from slam_prior.evaluation.trajectory import align
 from slam_prior.io.atomic import atomic_write_text
+from slam_prior.io.trajectory import read_kitti
 
 SP = str(Path(sys.executable).with_name("slam-prior"))
 
@@ -43,11 +45,14 @@ def run(folder: Path, prior: str, loops: bool, vertical: bool, out: Path) -> dic
     return json.loads((out / "metrics.json").read_text())
 
 
-def vertical_split(gt_kitti: Path, est_kitti: Path) -> tuple[float, float]:
-    """RMSE (m) of the position error along the ground truth's vertical and across it (unaligned)."""
-    gt, est = (np.loadtxt(p).reshape(-1, 3, 4)[:, :, 3] for p in (gt_kitti, est_kitti))
-    up = np.linalg.svd(gt - gt.mean(0))[2][-1]
-    error = est - gt
+def vertical_split(gt_kitti: Path, est_kitti: Path, mode: str) -> tuple[float, float]:
+    """RMSE (m) of the position error along the ground truth's vertical and across it, after the run's own
+    alignment (`mode`: none for a metric run, sim3 for a monocular one)."""
+    gt, est = read_kitti(gt_kitti), read_kitti(est_kitti)
+    est = align(gt, est, mode)[0]
+    truth, estimate = gt.poses[:, :3, 3], est.poses[:, :3, 3]
+    up = np.linalg.svd(truth - truth.mean(0))[2][-1]
+    error = estimate - truth
     along = error @ up
     across = error - along[:, None] * up
     return float(np.sqrt((along**2).mean())), float(np.sqrt((across**2).sum(1).mean()))
@@ -74,9 +79,9 @@ def main(argv: list[str] | None = None) -> int:
             name = (f"{frames}_{seed}_laps{laps}_{prior}{'_vertical' if vertical else ''}_"
                     f"{'loops' if loops else 'none'}")
             m = run(folder, prior, loops, vertical, args.out / name)
-            along, across = vertical_split(folder.parent.parent / "poses" / "00.txt",
-                                           args.out / name / "trajectory_kitti.txt")
             t, speed = m["trajectory"], m["speed"]
+            along, across = vertical_split(folder.parent.parent / "poses" / "00.txt",
+                                           args.out / name / "trajectory_kitti.txt", t["align"])
             found = m.get("loops", {})
             precision = found.get("precision")
             share = found.get("seconds", 0.0) / max(speed["frames"] / speed["overall_fps"], 1e-9)
