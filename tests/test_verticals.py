@@ -108,8 +108,10 @@ def test_world_up_is_the_mean_measured_direction_at_the_current_poses():
     assert torch.allclose(world_up(poses, measured, anchor=3), g, atol=1e-12)
     measured[4] = float("nan")  # not measured: left out
     measured[3] = -measured[3]  # far from g: gated
-    constraints = vertical_constraints(poses, measured, VerticalPriorOptions())
+    constraints = vertical_constraints(poses, measured, 0, VerticalPriorOptions())
     assert constraints.index.tolist() == [0, 1, 2]
+    later = vertical_constraints(poses, measured, 1, VerticalPriorOptions())  # a window from keyframe 1 on
+    assert later.index.tolist() == [0, 1] and torch.allclose(later.world_up, g, atol=1e-12)
 
 
 def test_the_ba_turns_free_keyframes_to_their_measured_vertical_about_their_centres():

@@ -93,14 +93,14 @@ class KeyframeBuffer:
         """Whether a depth or ground prior fixes the metric scale of keyframes first..last."""
         return bool((self.alpha[first:last + 1] > 0).any() or (self.ground_alpha[first:last + 1] > 0).any())
 
-    def vertical_constraints(self, last: int):
-        """The measured up directions of keyframes 0..last as `slam.verticals.Verticals` (buffer indices), or
-        None (not asked for, or none measured)."""
+    def vertical_constraints(self, first: int, last: int):
+        """The measured up directions of keyframes first..last as `slam.verticals.Verticals` (indices from
+        `first`), or None (not asked for, or none measured)."""
         if self.vertical_prior is None:
             return None
         from slam_prior.slam.verticals import vertical_constraints
 
-        return vertical_constraints(self.poses[: last + 1], self.up[: last + 1], self.vertical_prior)
+        return vertical_constraints(self.poses[: last + 1], self.up[: last + 1], first, self.vertical_prior)
 
     def baseline_constraints(self, weight: float):
         """The metric baseline lengths as `slam.baseline.Baselines` (buffer indices)."""

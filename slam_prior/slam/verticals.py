@@ -44,11 +44,6 @@ class Verticals:
     weight: float
     huber: float  # radians
 
-    def select(self, lo: int, hi: int) -> Verticals:
-        """The keyframes lo..hi, re-indexed from lo."""
-        keep = (self.index >= lo) & (self.index <= hi)
-        return Verticals(self.index[keep] - lo, self.measured[keep], self.world_up, self.weight, self.huber)
-
 
 def world_up(poses: torch.Tensor, measured: torch.Tensor, anchor: int) -> torch.Tensor | None:
     """g (3,): the normalised mean of R_wc·u over the first `anchor` rows of world-to-camera poses (K, 7) and
@@ -60,18 +55,20 @@ def world_up(poses: torch.Tensor, measured: torch.Tensor, anchor: int) -> torch.
     return mean / mean.norm()
 
 
-def vertical_constraints(poses: torch.Tensor, measured: torch.Tensor, options: VerticalPriorOptions
+def vertical_constraints(poses: torch.Tensor, measured: torch.Tensor, first: int, options: VerticalPriorOptions
                          ) -> Verticals | None:
-    """The residuals for keyframe poses (N, 7) with measured directions (N, 3), NaN where none, or None."""
-    has = torch.isfinite(measured).all(1)
-    index = torch.nonzero(has).flatten()
-    g = world_up(poses[index], measured[index], options.anchor)
-    if g is None:
+    """The residuals of keyframes first..N−1 (indices from `first`) for keyframe poses (N, 7) with measured
+    directions (N, 3), NaN where none; g from the first measured keyframes of all N. None without any."""
+    measured_at = torch.nonzero(torch.isfinite(measured).all(1)).flatten()
+    anchors = measured_at[: options.anchor]
+    g = world_up(poses[anchors], measured[anchors], options.anchor)
+    index = measured_at[measured_at >= first]
+    if g is None or not len(index):
         return None
     predicted = (lie.matrix(poses[index])[:, :3, :3] @ g)
     cosine = (predicted * measured[index].to(predicted.dtype)).sum(1)
     keep = cosine >= math.cos(math.radians(options.gate_deg))
-    return Verticals(index[keep], measured[index][keep].to(torch.float64), g, options.weight,
+    return Verticals(index[keep] - first, measured[index][keep].to(torch.float64), g, options.weight,
                      math.radians(options.huber_deg))
 
 

@@ -38,11 +38,10 @@ def run_window_ba(graph: FactorGraph, lo: int, last: int, ba: BAOptions, iterati
     options = BAOptions(**{**ba.__dict__, "iterations": iterations})
     prior, alpha = b.priors(idx)
     baselines = b.baseline_constraints(ba.baseline_weight).select(first, last) if b.baselines else None
-    verticals = b.vertical_constraints(last)
     poses, disps, cost = dense_ba(
         b.poses[idx], b.disps[idx], graph.intrinsics, edges.ii - first, edges.jj - first, edges.target,
         edges.weight, fixed, prior=prior, alpha=alpha, options=options, baselines=baselines,
-        verticals=None if verticals is None else verticals.select(first, last),
+        verticals=b.vertical_constraints(first, last),
     )
     if not (torch.isfinite(poses).all() and torch.isfinite(disps).all()):
         logger.warning("local BA over keyframes %d-%d diverged; keeping the previous estimate", first, last)
