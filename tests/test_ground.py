@@ -97,6 +97,20 @@ def test_cars_filling_the_lower_image_are_not_the_road():
     assert plane is None or angle_between(plane.normal, TILTED) < 1.0
 
 
+def test_what_stands_near_the_horizon_does_not_lift_the_plane():
+    level = np.array([0.0, 1.0, 0.0])
+    depth = _road_depth(level, 1.65)
+    band = (pixel_coordinates(192, 640)[..., 1] >= 114) & (pixel_coordinates(192, 640)[..., 1] < 126)
+    assert (depth[band] > 12 * 1.65).all()  # the band lies beyond max_depth camera heights
+    depth = np.where(band, 0.9 * depth, depth)  # parked cars and facades 10 % in front of the far road
+    everything = _estimate(depth, noise=0.1, options=GroundOptions(max_depth=0.0))
+    near = _estimate(depth, noise=0.1)
+    # measured: 1.6651 with the band's inliers, 1.6500 without them
+    assert everything.height > 1.65 * 1.005
+    assert near.height == pytest.approx(1.65, rel=1e-3)
+    assert not near.inliers[band].any() and everything.inliers[band].any()
+
+
 def test_no_ground_gives_no_plane_and_a_sudden_tilt_is_refused():
     wall = np.full((192, 640), 6.0)  # the lower image sees a wall
     assert _estimate(wall) is None
@@ -150,6 +164,10 @@ def test_a_depth_prior_that_disagrees_with_the_road_loses_weight():
     for _ in range(2):
         tracker.record_prior_error(road, road * 1.01)
     assert tracker.prior_trust() == pytest.approx(1 / (1 + (math.log(1.01) / 0.05) ** 2))  # the median of 3
+    scattered = GroundTracker(1.5, GroundOptions(), FLOW_CAMERA, FLOW_CAMERA.resize(80, 24))
+    for ratio in (1.05, 1 / 1.05, 1.02, 1 / 1.02, 1.0):  # errs from frame to frame, not on average: kept
+        scattered.record_prior_error(road, road / ratio)
+    assert scattered.prior_trust() == pytest.approx(1.0)
     buffer = KeyframeBuffer(24, 80, capacity=1)
     buffer.append(0, 0.0, 0, None, torch.tensor([0.0, 0, 0, 0, 0, 0, 1]), torch.ones(24, 80), torch.ones(24, 80),
                   torch.full((24, 80), 2.0))

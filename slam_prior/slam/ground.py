@@ -36,6 +36,9 @@ class GroundOptions:
     iterations: int = 200  # RANSAC hypotheses (seeded: the same pixels give the same plane)
     scored_pixels: int = 800  # pixels the hypotheses are ranked on (the best is then refined on all)
     inlier_px: float = 0.75  # flow px: how far the plane may put an inlier from where its flow ends
+    max_depth: float = 12.0  # camera heights: inliers farther along the plane are left out of its refinement, its
+    # alignment and the BA (their inverse depth hardly tells the height, and near the horizon parked cars and
+    # facades match the plane too: they put it 1 % too far below the camera on the synthetic drives); 0: all kept
     min_inlier_share: float = 0.4  # of the usable lower-image pixels
     min_width_share: float = 0.3  # the inliers' spread (5th to 95th percentile of u) as a share of the width
     max_tilt: float = 25.0  # degrees between the first plane's normal and the camera's down axis
@@ -43,9 +46,9 @@ class GroundOptions:
     refinements: int = 1  # flows seeded by the last plane after the first one seeded by the BA
     baselines: bool = True  # also hold the pair's translation to the length the plane gives (slam/baseline.py)
     lag: int = 2  # keyframes a pair's plane waits for, so that the window BA has settled the pair's poses
-    prior_tolerance: float = 0.05  # disagreement of the depth prior with the road (median |log| of the ratio of
+    prior_tolerance: float = 0.05  # scale bias of the depth prior against the road (|median log| of the ratio of
     # their inverse depths over the last `prior_trust_planes` planes) at which the prior's weight halves; 0: kept
-    prior_trust_planes: int = 10
+    prior_trust_planes: int = 20
     photometric: bool = True  # refine the last plane on the images through its homography (slam/plane_alignment.py)
     max_photometric_change: float = 0.15  # relative height change beyond which the photometric plane is not taken
 
@@ -92,11 +95,17 @@ def triangulate_inverse_depth(rays: np.ndarray, targets: np.ndarray, R: np.ndarr
     return rho, pixels_per_rho, (rho > 0) & (ahead > 0) & (pixels_per_rho * np.abs(rho) >= min_parallax)
 
 
+def near(rays: np.ndarray, m: np.ndarray, max_depth: float) -> np.ndarray:
+    """Which rays meet the plane ρ = m·x within `max_depth` camera heights (1 / |m|) of the camera (0: all)."""
+    return rays @ m > np.linalg.norm(m) / max_depth if max_depth else np.ones(len(rays), bool)
+
+
 def fit_plane(rays: np.ndarray, rho: np.ndarray, pixels_per_rho: np.ndarray, options: GroundOptions,
               reference: np.ndarray, bound: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """m (3,) with ρ ≈ m·x and the inlier mask (the plane within `inlier_px` of the flow), by RANSAC over
     three-point planes whose normal lies within `bound` degrees of `reference` (a facade or a car side may
-    have more pixels than the road), then least squares weighted by each pixel's sensitivity."""
+    have more pixels than the road), then least squares weighted by each pixel's sensitivity on the inliers
+    within `max_depth`."""
     rng = np.random.default_rng(seed)
     n = len(rho)
     picks = rng.integers(0, n, size=(options.iterations, 3))
@@ -117,9 +126,12 @@ def fit_plane(rays: np.ndarray, rho: np.ndarray, pixels_per_rho: np.ndarray, opt
     best_count = int(best.sum())
     if best_count < 3:
         return np.zeros(3), best
-    for _ in range(2):  # refine on the inliers: errors in pixels
-        w = pixels_per_rho[best]
-        m = np.linalg.lstsq(rays[best] * w[:, None], rho[best] * w, rcond=None)[0]
+    for _ in range(2):  # refine on the near inliers: errors in pixels
+        use = best & near(rays, m, options.max_depth)
+        if use.sum() < 3:
+            break
+        w = pixels_per_rho[use]
+        m = np.linalg.lstsq(rays[use] * w[:, None], rho[use] * w, rcond=None)[0]
         best = pixels_per_rho * np.abs(rays @ m - rho) < options.inlier_px
     return m, best
 
@@ -168,7 +180,7 @@ def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhol
     if np.percentile(u_in, 95) - np.percentile(u_in, 5) < options.min_width_share * W:
         return None
     mask = np.zeros((H, W), bool)
-    at = uv[ok][inliers].astype(np.int64)
+    at = uv[ok][inliers & near(rays[ok], m, options.max_depth)].astype(np.int64)
     mask[at[:, 1], at[:, 0]] = True
     return GroundPlane(normal, 1.0 / norm, mask, share)
 
@@ -230,23 +242,25 @@ class GroundTracker:
         self.world_normals: list[np.ndarray] = []  # accepted ground normals in the world frame, latest last
         self.planes: dict[int, GroundPlane] = {}  # keyframe -> accepted plane
         self.scaled_segments: set[int] = set()
-        self.prior_errors: list[float] = []  # per road plane: |log| of the road's over the depth prior's inverse depth
+        self.prior_errors: list[float] = []  # per road plane: log of the road's over the depth prior's inverse depth
 
     def record_prior_error(self, ground: np.ndarray, prior: np.ndarray) -> None:
         """How far a keyframe's depth prior is from its road plane (inverse depths at the BA resolution, 0 where
         unknown)."""
         both = (ground > 0) & (prior > 0)
         if both.any():
-            self.prior_errors.append(abs(math.log(float(np.median(ground[both] / prior[both])))))
+            self.prior_errors.append(math.log(float(np.median(ground[both] / prior[both]))))
 
     def prior_trust(self) -> float:
-        """The factor on the depth prior's weight: 1 / (1 + (e / prior_tolerance)²) for the median disagreement e
-        of the last planes. A prior whose road is 25 % off (the shipped tiny-synth on the demo drive) bends the
-        trajectory where the flow and the road would not; one within a few per cent keeps most of its weight."""
+        """The factor on the depth prior's weight: 1 / (1 + (e / prior_tolerance)²) for the prior's scale bias
+        e = |median log ratio| over the last planes. A prior whose road is 25 % off (the shipped tiny-synth on the
+        demo drive) bends the trajectory where the flow and the road would not; a prior whose scale errs from
+        frame to frame but not on average (noisy-gt: σ 5 % a frame) keeps its weight: the BA averages that
+        error over the keyframes, as it does the road planes' own scatter."""
         o = self.options
         if not o.prior_tolerance or not self.prior_errors:
             return 1.0
-        error = float(np.median(self.prior_errors[-o.prior_trust_planes:]))
+        error = abs(float(np.median(self.prior_errors[-o.prior_trust_planes:])))
         return 1.0 / (1.0 + (error / o.prior_tolerance) ** 2)
 
     def add_image(self, k: int, rgb: np.ndarray) -> None:

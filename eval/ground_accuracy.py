@@ -1,0 +1,113 @@
+"""How far the road planes of slam/ground.py are from the truth, with the true relative poses.
+
+For pairs of frames `spacing` frames apart on a synthetic drive (flat road at z = 0, so the true plane is at the
+recorded camera height), the plane that `GroundTracker.fit` finds at the working resolution with the pair's true
+relative pose, its height against the true camera height, with and without the photometric refinement. The
+flow is seeded by the true road plane put `offset` too far below the camera (as a BA whose scale is off seeds
+it): a fit that follows its seed leaves the BA's scale error where it is.
+
+    python eval/ground_accuracy.py runs/demo/data/sequences/00 runs/heldout_400_5/sequences/00 \
+        --results eval/results/ground_accuracy.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from slam_prior.datasets import open_dataset
+from slam_prior.evaluation.report import markdown_header, script_command
+from slam_prior.io.atomic import atomic_write_text
+from slam_prior.slam.ground import GroundOptions, GroundPlane, GroundTracker, plane_in_other_frame, plane_seed
+from slam_prior.slam.system import SlamConfig, working_camera
+from slam_prior.synthetic.classes import CLASS_NAMES
+from slam_prior.synthetic.kitti_writer import synthetic_camera_height
+
+ROAD = next(k for k, v in CLASS_NAMES.items() if v == "road")
+
+
+def true_road_plane(frame, camera) -> tuple[np.ndarray, float]:
+    """(unit normal, height) of the road in the frame's camera, fitted to its ground-truth depth on the road
+    class below the principal point (1/z = (n / h)·x, exact for a flat road)."""
+    road = (frame.gt_semantic == ROAD) & (frame.gt_depth > 0)
+    road[: int(camera.cy) + 1] = False
+    v, u = np.nonzero(road)
+    rays = camera.unproject(np.stack([u, v], 1).astype(np.float64), np.ones(len(u)))
+    m = np.linalg.lstsq(rays, 1.0 / frame.gt_depth[road].astype(np.float64), rcond=None)[0]
+    return m / np.linalg.norm(m), 1.0 / float(np.linalg.norm(m))
+
+
+def pair_heights(frames, spacing: int, options: GroundOptions, true_height: float, step: int,
+                 offset: float) -> list:
+    """Relative height errors h / h_true − 1 (NaN: no plane) of the pairs (i, i + spacing), i = 0, step, …"""
+    config = SlamConfig(camera_height=true_height)
+    camera = working_camera(frames[0].intrinsics, config)
+    ba_camera = camera.resize(camera.width // config.ba_stride, camera.height // config.ba_stride)
+    tracker = GroundTracker(true_height, options, camera, ba_camera)
+    nan_seed = np.full((ba_camera.height, ba_camera.width, 2), np.nan, np.float32)
+    errors = []
+    for i in range(0, len(frames) - spacing, step):
+        a, b = frames[i], frames[i + spacing]  # read on demand
+        for k, frame in ((i, a), (i + spacing, b)):
+            tracker.add_image(k, cv2.resize(frame.rgb, camera.size, interpolation=cv2.INTER_AREA))
+        relative = np.linalg.inv(b.gt_pose) @ a.gt_pose  # X_b = R·X_a + t
+        R_cw = np.linalg.inv(a.gt_pose)[:3, :3]
+        R, t = relative[:3, :3], relative[:3, 3]
+        normal, height = true_road_plane(a, a.intrinsics)
+        seed_plane = GroundPlane(normal, height * (1 + offset), np.zeros(1, bool), 1.0)
+        seed_ab = plane_seed(seed_plane, R, t, ba_camera, nan_seed)
+        seed_ba = plane_seed(plane_in_other_frame(seed_plane, R, t), R.T, -R.T @ t, ba_camera, nan_seed)
+        plane = tracker.fit(i, i + spacing, R, t, seed_ab, seed_ba, R_cw)
+        errors.append(np.nan if plane is None else plane.height / true_height - 1)
+        tracker.features.clear()
+    return errors
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("drives", nargs="+", type=Path, help="synthetic drive sequence folders")
+    parser.add_argument("--spacings", nargs="+", type=int, default=[1, 2, 3, 4])
+    parser.add_argument("--step", type=int, default=5, help="frames between the pairs' first frames")
+    parser.add_argument("--offsets", nargs="+", type=float, default=[-0.1, 0.0, 0.1],
+                        help="relative height errors of the seeding plane")
+    parser.add_argument("--option", nargs="*", default=[], metavar="NAME=VALUE",
+                        help="GroundOptions fields to change, e.g. top=0.2")
+    parser.add_argument("--results", type=Path)
+    args = parser.parse_args(argv)
+    text = markdown_header("Road planes against the truth (true relative poses)",
+                           script_command("eval/ground_accuracy.py", argv))
+    text += ("| drive | spacing (frames) | baseline m | seed h / h_true − 1 | photometric | pairs | with a plane | "
+             "median h / h_true − 1 | p10 | p90 |\n"
+             "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |\n")
+    changed = {}
+    for item in args.option:
+        name, value = item.split("=")
+        changed[name] = type(getattr(GroundOptions(), name))(float(value) if "." in value else int(value))
+    for folder in args.drives:
+        frames = open_dataset(folder, kind="kitti")
+        height = synthetic_camera_height(folder)
+        for spacing in args.spacings:
+            poses = np.loadtxt(folder.parent.parent / "poses" / f"{folder.name}.txt").reshape(-1, 3, 4)
+            baseline = np.median(np.linalg.norm(poses[spacing:, :, 3] - poses[:-spacing, :, 3], axis=1)[::args.step])
+            for offset, photometric in [(o, p) for o in args.offsets for p in (False, True)]:
+                options = GroundOptions(**{**changed, "photometric": photometric})
+                e = np.array(pair_heights(frames, spacing, options, height, args.step, offset))
+                ok = e[np.isfinite(e)]
+                stats = [f"{100 * v:+.1f} %" for v in (np.median(ok), *np.percentile(ok, [10, 90]))] if len(ok) \
+                    else ["-"] * 3
+                line = (f"| {folder} | {spacing} | {baseline:.2f} | {100 * offset:+.0f} % | "
+                        f"{'yes' if photometric else 'no'}"
+                        f" | {len(e)} | {len(ok)} | {' | '.join(stats)} |")
+                print(line, flush=True)
+                text += line + "\n"
+    if args.results:
+        atomic_write_text(args.results, text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
