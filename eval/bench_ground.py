@@ -89,10 +89,11 @@ def main(argv: list[str] | None = None) -> int:
     text = markdown_header("Metric scale from the camera height", script_command("eval/bench_ground.py", argv))
     text += ("ATE in metres with no alignment for the metric runs (a camera height or a depth prior; Sim3 for the "
              "monocular ones without a height); Sim3 scale: the factor a Sim3 fit onto the ground truth applies "
-             "(1 = metric).\n\n"
+             "(1 = metric). Ground s: the plane fits' own seconds (on a worker beside the tracking); in line: "
+             "the seconds the tracking spent on them (inputs, results and any wait), part of tracking s.\n\n"
              "| sequence | prior | path m | camera height | BA flow stride | ATE m | ATE / path | t_rel % | Sim3 "
-             "scale | keyframes with ground | BA camera height m | ground s | tracking s |\n"
-             "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")
+             "scale | keyframes with ground | BA camera height m | ground s | in line s | tracking s |\n"
+             "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")
     cases = [(f"KITTI {s} head", REAL / s, {"kind": "kitti", "camera": 0}, "none") for s in args.sequences]
     if args.drives:
         if not HELD_OUT.is_dir():
@@ -125,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
                 aligned = " (Sim3 ATE)" if metrics["trajectory"]["align"] == "sim3" else ""
                 line = (f"| {name} | {prior} | {length:.1f} | {height or 'none'}{aligned} | {stride} | {ate:.3f} | "
                         f"{100 * ate / length:.2f} % | {'-' if t_rel is None else f'{t_rel:.2f}'} | {scale:.4g} | "
-                        f"{with_ground} | {ba_height} | {stats['ground_seconds']:.2f} | "
+                        f"{with_ground} | {ba_height} | {stats['ground_worker_seconds']:.2f} | "
+                        f"{stats['ground_seconds']:.2f} | "
                         f"{stats['track_seconds']:.1f} |")
                 print(line, flush=True)
                 text += line + "\n"

@@ -55,13 +55,12 @@ def pair_heights(frames, spacing: int, options: GroundOptions, true_height: floa
         for k, frame in ((i, a), (i + spacing, b)):
             tracker.add_image(k, cv2.resize(frame.rgb, camera.size, interpolation=cv2.INTER_AREA))
         relative = np.linalg.inv(b.gt_pose) @ a.gt_pose  # X_b = R·X_a + t
-        R_cw = np.linalg.inv(a.gt_pose)[:3, :3]
         R, t = relative[:3, :3], relative[:3, 3]
         normal, height = true_road_plane(a, a.intrinsics)
         seed_plane = GroundPlane(normal, height * (1 + offset), np.zeros(1, bool), 1.0)
         seed_ab = plane_seed(seed_plane, R, t, ba_camera, nan_seed)
         seed_ba = plane_seed(plane_in_other_frame(seed_plane, R, t), R.T, -R.T @ t, ba_camera, nan_seed)
-        plane = tracker.fit(i, i + spacing, R, t, seed_ab, seed_ba, R_cw)
+        plane = tracker.fit(tracker.features[i], tracker.features[i + spacing], R, t, seed_ab, seed_ba, None)
         errors.append(np.nan if plane is None else plane.height / true_height - 1)
         tracker.features.clear()
     return errors

@@ -189,6 +189,8 @@ def run_slam(
             interrupted = True
             logger.warning("interrupted after %d of %d frames: finishing those", len(positions), len(frames))
     result = system.terminate()  # the final BA's larger solves gain from the caller's threads
+    for index, road in system.take_new_road():  # the last road plane is taken by terminate()
+        viz.log_ground(index, road)
     trajectory = result.trajectory.relative_to_first()
     ground_truth, gt_frames = ground_truth_at(trajectory, gt_poses)
     fps = len(positions) / max(result.stats["track_seconds"], 1e-9)

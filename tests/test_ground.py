@@ -210,6 +210,7 @@ def _run(camera_height):
         roads += system.take_new_road()  # what the live view shows
     assert system.take_new_road() == []
     result = system.terminate()
+    roads += system.take_new_road()  # the last pair's plane, fitted beside the tracking, is taken at the end
     estimate = result.trajectory.relative_to_first()
     truth = Trajectory(estimate.timestamps, poses).relative_to_first()
     result.stats["roads"] = roads

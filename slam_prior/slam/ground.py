@@ -233,8 +233,9 @@ class GroundTracker:
         stride = camera.width // ba_camera.width
         self.flow = DisFlow(DisFlowOptions(stride, 1, cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST))
         # the first, lenient plane comes from the BA's own (coarser) DIS flow where it has one: a quarter of the
-        # pixels, and only the seed of the working-resolution flow that gives the plane
-        self.coarse = source if isinstance(source, DisFlow) else None
+        # pixels, and only the seed of the working-resolution flow that gives the plane. A DIS object of its own:
+        # the fit may run beside the tracking (slam/system.py), and one DIS object is not to be shared by threads
+        self.coarse = DisFlow(source.options) if isinstance(source, DisFlow) else None
         if self.coarse is not None:
             factor = self.coarse.factor
             self.coarse_camera = ba_camera.resize(ba_camera.width * factor, ba_camera.height * factor)
@@ -275,32 +276,33 @@ class GroundTracker:
         mean = np.mean(self.world_normals[-5:], axis=0)
         return R_cw @ (mean / np.linalg.norm(mean))
 
-    def fit(self, a: int, b: int, R: np.ndarray, t: np.ndarray, seed_ab: np.ndarray, seed_ba: np.ndarray,
-            R_cw: np.ndarray, coarse_features: tuple | None = None) -> GroundPlane | None:
-        """The plane of keyframe a (X_b = R·X_a + t) or None; seeds: BA-resolution coordinates a -> b, b -> a;
-        coarse_features: the BA source's features of a and b."""
+    def fit(self, features_a, features_b, R: np.ndarray, t: np.ndarray, seed_ab: np.ndarray, seed_ba: np.ndarray,
+            expected: np.ndarray | None, coarse_features: tuple | None = None) -> GroundPlane | None:
+        """The plane of keyframe a (X_b = R·X_a + t) or None, from the working-resolution features of a pair
+        (a, b) (`add_image`'s, taken from `features` while kept); seeds: BA-resolution coordinates a -> b,
+        b -> a; expected: `expected_normal` in a (None: the first plane); coarse_features: the BA source's
+        features of a and b. Reads nothing the tracking changes, so that it may run beside it."""
         o = self.options
         # the first plane only seeds the next flow: lenient bounds, the last plane passes the options' own
         lenient = GroundOptions(**{**o.__dict__, "min_inlier_share": o.min_inlier_share / 4,
                                    "min_width_share": o.min_width_share / 3, "max_change": 2 * o.max_change})
-        expected = self.expected_normal(R_cw)
         first_row = ground_rows(self.camera, o)
         if self.coarse is not None and coarse_features is not None:
             coarse_row = ground_rows(self.coarse_camera, o)
             flow, error = self.coarse.dense_flow(*coarse_features, seed_ab, None, coarse_row)
             plane = estimate_ground(flow, error, self.coarse_camera, R, t, lenient, expected)
         else:
-            flow, error = self.flow.dense_flow(self.features[a], self.features[b], seed_ab, None, first_row)
+            flow, error = self.flow.dense_flow(features_a, features_b, seed_ab, None, first_row)
             plane = estimate_ground(flow, error, self.camera, R, t, lenient, expected)
         for _ in range(self.options.refinements):
             if plane is None:
                 return None
             forward = plane_seed(plane, R, t, self.ba_camera, seed_ab)
             backward = plane_seed(plane_in_other_frame(plane, R, t), R.T, -R.T @ t, self.ba_camera, seed_ba)
-            flow, error = self.flow.dense_flow(self.features[a], self.features[b], forward, backward, first_row)
+            flow, error = self.flow.dense_flow(features_a, features_b, forward, backward, first_row)
             plane = estimate_ground(flow, error, self.camera, R, t, o, expected)
         if plane is not None and o.photometric:
-            plane = self.aligned(plane, self.features[a].gray, self.features[b].gray, R, t, expected)
+            plane = self.aligned(plane, features_a.gray, features_b.gray, R, t, expected)
         return plane
 
     def aligned(self, plane: GroundPlane, gray_a: np.ndarray, gray_b: np.ndarray, R: np.ndarray, t: np.ndarray,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields, is_dataclass
 
 import cv2
@@ -185,6 +186,13 @@ def working_camera(camera: Pinhole, config: SlamConfig) -> Pinhole:
     return camera.resize(width, config.height)
 
 
+def _timed(function: Callable, arguments: tuple):
+    """function(*arguments) and the wall seconds it took."""
+    start = time.perf_counter()
+    value = function(*arguments)
+    return value, time.perf_counter() - start
+
+
 def _camera_to_world(poses_cw: torch.Tensor) -> np.ndarray:
     """World-to-camera poses (N, 7) -> camera-to-world matrices (N, 4, 4) float64."""
     return lie.matrix(lie.inverse(poses_cw)).numpy().astype(np.float64)
@@ -211,7 +219,8 @@ class SlamSystem:
         self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
                       "unmatched_frames": 0, "relocalised": 0, "waited_for_parallax": 0,
                       "started_without_parallax": 0, "ground_planes": 0, "ground_rejected": 0,
-                      "ground_seconds": 0.0, "vertical_keyframes": 0, "vertical_seconds": 0.0, "loop_seconds": 0.0,
+                      "ground_seconds": 0.0, "ground_worker_seconds": 0.0, "vertical_keyframes": 0,
+                      "vertical_seconds": 0.0, "loop_seconds": 0.0,
                       "track_seconds": 0.0, "track_cpu_seconds": 0.0}
 
     # ------------------------------------------------------------------ set-up
@@ -229,6 +238,10 @@ class SlamSystem:
         self.loop_closer = LoopCloser(self.graph, c.loops, c.ba) if c.close_loops else None
         self.ground = None if c.camera_height is None else GroundTracker(c.camera_height, c.ground, self.camera,
                                                                            self.ba_camera, self.source)
+        # the road planes are fitted on a thread of their own beside the tracking (OpenCV and numpy let go of
+        # the interpreter): on the KITTI-like drives they took 12–17 % of the tracking's time in line with it
+        self._ground_worker = None if self.ground is None else ThreadPoolExecutor(1, thread_name_prefix="ground")
+        self._ground_job = None
 
     def _working_image(self, frame: Frame) -> np.ndarray:
         if self.input_camera is None:
@@ -312,6 +325,7 @@ class SlamSystem:
                                self._vertical(rgb))
         if self.ground is not None:
             self.ground.add_image(k, rgb)
+            self._take_ground()
         if self.loop_closer is not None:
             began = time.perf_counter()
             self.loop_closer.add_image(k, rgb)
@@ -329,10 +343,11 @@ class SlamSystem:
         self.stats["vertical_keyframes"] += estimate is not None
         return None if estimate is None else estimate.up
 
-    def _ground_prior(self, k: int) -> None:
-        """The road plane of keyframe a = k − 1 − `GroundOptions.lag` from the pair (a, a + 1) as a ground
-        prior on its inverse depths; the first plane of a segment without a depth prior rescales the segment
-        (through the newest keyframe k) to it."""
+    def _submit_ground(self, k: int) -> None:
+        """Start the road plane of keyframe a = k − 1 − `GroundOptions.lag` from the pair (a, a + 1) under the
+        poses the window BA of k gave, on the ground worker beside the tracking; `_take_ground` applies it when
+        the next keyframe is added, before its window BA (so the BA sees it when it would have seen it had it
+        been fitted here)."""
         g, b = self.ground, self.buffer
         a = k - 1 - self.config.ground.lag
         if g is None or a < b.segment_start(k) or a not in g.features:
@@ -345,17 +360,35 @@ class SlamSystem:
         rep = reproject(b.poses[: b.count], b.disps[: b.count], self.intrinsics, torch.tensor([a, c]),
                         torch.tensor([c, a]))
         seeds = torch.where(rep.valid[..., None], rep.coords, torch.full_like(rep.coords, float("nan"))).numpy()
-        plane = g.fit(a, c, R, t, seeds[0], seeds[1], R_cw, (b.features[a], b.features[c]))
+        # the arguments are read now, not by the worker: the next keyframe drops g.features[a]
+        arguments = (g.features[a], g.features[c], R, t, seeds[0], seeds[1], g.expected_normal(R_cw),
+                     (b.features[a], b.features[c]))
+        self._ground_job = (a, c, t, R_cw, self._ground_worker.submit(_timed, g.fit, arguments))
+        self.stats["ground_seconds"] += time.perf_counter() - began
+
+    def _take_ground(self) -> None:
+        """Apply the road plane started by `_submit_ground`, if one is pending: keyframe a's ground prior, the
+        pair's baseline, and for the first plane of a segment without a depth prior a rescale of the segment
+        (through its newest keyframe) to it."""
+        if self._ground_job is None:
+            return
+        began = time.perf_counter()
+        (a, c, t, R_cw, job), self._ground_job = self._ground_job, None
+        plane, seconds = job.result()
+        self.stats["ground_worker_seconds"] += seconds  # the fit itself; ground_seconds: what the tracking waited
+        g, b = self.ground, self.buffer
         prior = None if plane is None else g.accept(a, plane, R_cw)
         if prior is None:
             self.stats["ground_rejected"] += 1
         else:
             if self.config.ground.baselines:
                 b.baselines.append((a, c, float(np.linalg.norm(t)) * self.config.camera_height / plane.height))
-            start = b.segment_start(a)
-            if b.segment[a] not in g.scaled_segments and not b.constrains_scale(start, k):
+            start, newest = b.segment_start(a), b.count - 1
+            while b.segment[newest] != b.segment[a]:  # the newest keyframe may have started a new segment
+                newest -= 1
+            if b.segment[a] not in g.scaled_segments and not b.constrains_scale(start, newest):
                 scale = self.config.camera_height / plane.height
-                self._rescale_segment(start, k, scale)
+                self._rescale_segment(start, newest, scale)
                 logger.debug("keyframe %d: first road plane, segment %d rescaled by %.3f", a, b.segment[a], scale)
             g.scaled_segments.add(b.segment[a])
             ground, alpha = (torch.from_numpy(v) for v in prior)
@@ -433,7 +466,7 @@ class SlamSystem:
             if pose is not None:
                 k = self._add_keyframe(frame, rgb, features, pose, prediction)
                 self.frontend.add_keyframe(k)
-                self._ground_prior(k)
+                self._submit_ground(k)
                 if self.loop_closer is not None:
                     began = time.perf_counter()
                     self.loop_closer.check(k)
@@ -556,6 +589,9 @@ class SlamSystem:
         if not self.records:
             raise SlamPriorError("SlamSystem.terminate: no frames were tracked; call track() first")
         start = time.perf_counter()
+        if self.ground is not None:
+            self._take_ground()
+            self._ground_worker.shutdown()
         if self.loop_closer is not None and self.buffer.count:
             began = time.perf_counter()
             self.loop_closer.check(self.buffer.count - 1, last=True)
