@@ -252,6 +252,8 @@ def test_the_camera_height_makes_a_monocular_run_metric():
     assert [index for index, _ in roads] == sorted(int(k) for k in ground["heights"])
     for _, road in roads:
         assert road.any() and not road[: road.shape[0] // 2].any()
+    again, stats_again = _run(1.5)  # the planes are fitted on a thread beside the tracking: the same run again
+    assert again == scale and stats_again["ground"]["heights"] == ground["heights"]
 
 
 def test_the_ground_height_plot(tmp_path):
