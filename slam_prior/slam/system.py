@@ -238,8 +238,8 @@ class SlamSystem:
         self.loop_closer = LoopCloser(self.graph, c.loops, c.ba) if c.close_loops else None
         self.ground = None if c.camera_height is None else GroundTracker(c.camera_height, c.ground, self.camera,
                                                                            self.ba_camera, self.source)
-        # the road planes are fitted on a thread of their own beside the tracking (OpenCV and numpy let go of
-        # the interpreter): on the KITTI-like drives they took 12–17 % of the tracking's time in line with it
+        # the road planes are fitted on a thread of their own beside the tracking (OpenCV and numpy release the
+        # GIL): in line with it they took 12–17 % of the tracking's time on the drives (camera_height.md)
         self._ground_worker = None if self.ground is None else ThreadPoolExecutor(1, thread_name_prefix="ground")
         self._ground_job = None
 
