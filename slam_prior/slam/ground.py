@@ -169,18 +169,21 @@ def estimate_ground(flow: np.ndarray, backward_error: np.ndarray, camera: Pinhol
     reference, bound = (np.array([0.0, 1.0, 0.0]), options.max_tilt) if expected_normal is None else \
         (expected_normal, options.max_change)
     m, inliers = fit_plane(rays[ok], rho[ok], pixels_per_rho[ok], options, reference, bound)
-    share = float(inliers.sum() / ok.sum())
     norm = float(np.linalg.norm(m))
-    if not norm > 0 or share < options.min_inlier_share:
+    if not norm > 0:
+        return None
+    close = near(rays[ok], m, options.max_depth)  # the pixels that set the plane: its checks count those
+    share = float((inliers & close).sum() / max(close.sum(), 1))
+    if share < options.min_inlier_share:
         return None
     normal = m / norm
     if angle_between(normal, reference) > bound:  # the refinement may still turn it
         return None
-    u_in = uv[ok][inliers][:, 0]
-    if np.percentile(u_in, 95) - np.percentile(u_in, 5) < options.min_width_share * W:
+    u_in = uv[ok][inliers & close][:, 0]
+    if len(u_in) < 3 or np.percentile(u_in, 95) - np.percentile(u_in, 5) < options.min_width_share * W:
         return None
     mask = np.zeros((H, W), bool)
-    at = uv[ok][inliers & near(rays[ok], m, options.max_depth)].astype(np.int64)
+    at = uv[ok][inliers & close].astype(np.int64)
     mask[at[:, 1], at[:, 0]] = True
     return GroundPlane(normal, 1.0 / norm, mask, share)
 
