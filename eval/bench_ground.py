@@ -66,8 +66,9 @@ FINDINGS = """
   monocular tracking drifts between them. Looser plane checks accept wrong planes (facades: heights 3× off).
   Measuring the inliers' spread across the road (3 camera heights) instead of across the image gave more planes
   there, but the demo's monocular + height run diverged at one of five camera heights 0.5 mm apart. Not kept.
-- Cost: the planes take 8–17 % of the tracking time (ground s against tracking s; the alignment about a quarter
-  of it), over the 10 % asked.
+- Cost: fitted in line the planes took 8–17 % of the tracking time (the alignment about a quarter of it); since
+  commit 622c92d they are fitted on a worker thread beside the tracking, which spends 0.2–3.4 % of its time on
+  them (in line s); their own seconds (ground s) are unchanged and need the second core.
 """
 
 
