@@ -41,6 +41,10 @@ from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.io.shared_data import shared_dir
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_ground import HELD_OUT, HELD_OUT_SYNTH  # noqa: E402
+
 REAL = shared_dir() / "data" / "real"
 DEMO = Path("runs/demo/data/sequences/00")
 SYNTHETIC = "synthetic"  # the camera height the drive's synthetic.json records
@@ -60,6 +64,8 @@ CASES = {
     "demo-gt": (DEMO, {"kind": "kitti"}, "gt", True, None),
     "demo-none-height": (DEMO, {"kind": "kitti"}, "none", True, SYNTHETIC),
     "demo-tiny-synth-height": (DEMO, {"kind": "kitti"}, "tiny-synth", True, SYNTHETIC),
+    "heldout-none-height": (HELD_OUT, {"kind": "kitti"}, "none", True, SYNTHETIC),
+    "heldout-tiny-synth-height": (HELD_OUT, {"kind": "kitti"}, "tiny-synth", True, SYNTHETIC),
 }
 NETWORK_PRIORS = {"tiny-synth"}
 NOISE_SEEDS = (0, 1, 2)
@@ -161,10 +167,12 @@ def spread_row(case: str, rows: list[dict], drive: bool) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
-def ensure_demo_drive() -> None:
-    if not (DEMO.parent.parent / "poses" / "00.txt").is_file():
-        subprocess.run([sys.executable, "-m", "slam_prior.cli", "synth", "--scene", "driving", "--frames", "150",
-                        "--seed", "0", "--out", str(DEMO.parent.parent)], check=True)
+def ensure_drives(cases: list[str]) -> None:
+    """Render the demo and held-out drives the cases need and this machine lacks."""
+    for folder, synth in ((DEMO, ["--scene", "driving", "--frames", "150", "--seed", "0"]), (HELD_OUT, HELD_OUT_SYNTH)):
+        if any(CASES[c][0] == folder for c in cases) and not (folder.parent.parent / "poses" / "00.txt").is_file():
+            subprocess.run([sys.executable, "-m", "slam_prior.cli", "synth", *synth, "--out",
+                            str(folder.parent.parent)], check=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,8 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     if any(CASES[c][0].is_relative_to(REAL) for c in args.cases) and not REAL.is_dir():
         print(f"no real data at {REAL}; set SLAM_PRIOR_SHARED or pick --cases demo-*", file=sys.stderr)
         return 2
-    if any(c.startswith("demo") for c in args.cases):
-        ensure_demo_drive()
+    ensure_drives(args.cases)
     text = markdown_header("Robustness of the tracking result to perturbations that change nothing a user would "
                            "call different", script_command("eval/bench_robustness.py", argv))
     runs = "| case | perturbation | ATE m | t_rel % | keyframes | lost |\n| --- | --- | ---: | ---: | ---: | ---: |\n"
