@@ -43,10 +43,9 @@ from slam_prior.io.shared_data import shared_dir
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_ground import HELD_OUT, HELD_OUT_SYNTH  # noqa: E402
+from bench_ground import DEMO, HELD_OUT, HELD_OUT_SYNTH  # noqa: E402
 
 REAL = shared_dir() / "data" / "real"
-DEMO = Path("runs/demo/data/sequences/00")
 SYNTHETIC = "synthetic"  # the camera height the drive's synthetic.json records
 # case -> (folder, loader options, prior, drive: scored by t_rel, camera height: m, SYNTHETIC or None)
 CASES = {

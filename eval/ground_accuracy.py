@@ -24,16 +24,14 @@ from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.io.atomic import atomic_write_text
 from slam_prior.slam.ground import GroundOptions, GroundPlane, GroundTracker, plane_in_other_frame, plane_seed
 from slam_prior.slam.system import SlamConfig, working_camera
-from slam_prior.synthetic.classes import CLASS_NAMES
+from slam_prior.synthetic.classes import CLASS_IDS
 from slam_prior.synthetic.kitti_writer import synthetic_camera_height
-
-ROAD = next(k for k, v in CLASS_NAMES.items() if v == "road")
 
 
 def true_road_plane(frame, camera) -> tuple[np.ndarray, float]:
     """(unit normal, height) of the road in the frame's camera, fitted to its ground-truth depth on the road
     class below the principal point (1/z = (n / h)·x, exact for a flat road)."""
-    road = (frame.gt_semantic == ROAD) & (frame.gt_depth > 0)
+    road = (frame.gt_semantic == CLASS_IDS["road"]) & (frame.gt_depth > 0)
     road[: int(camera.cy) + 1] = False
     v, u = np.nonzero(road)
     rays = camera.unproject(np.stack([u, v], 1).astype(np.float64), np.ones(len(u)))
@@ -89,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     for folder in args.drives:
         frames = open_dataset(folder, kind="kitti")
         height = synthetic_camera_height(folder)
+        poses = np.loadtxt(folder.parent.parent / "poses" / f"{folder.name}.txt").reshape(-1, 3, 4)
         for spacing in args.spacings:
-            poses = np.loadtxt(folder.parent.parent / "poses" / f"{folder.name}.txt").reshape(-1, 3, 4)
             baseline = np.median(np.linalg.norm(poses[spacing:, :, 3] - poses[:-spacing, :, 3], axis=1)[::args.step])
             for offset, photometric in [(o, p) for o in args.offsets for p in (False, True)]:
                 options = GroundOptions(**{**changed, "photometric": photometric})
