@@ -175,3 +175,27 @@ def test_a_look_alike_found_by_appearance_is_rejected_by_the_geometry():
     assert loose._look_alikes(k)
     assert not loose.check(k) and loose.rejected >= 1
     torch.testing.assert_close(b.poses, before)
+
+
+def test_the_fits_agreement_is_the_gap_between_where_they_put_the_pixels():
+    """A sideways shift of 0.1 m moves pixels at 10 m by fx · 0.01 px; a turn by θ moves the centre pixel by
+    fx · tan θ, whatever its depth."""
+    from slam_prior.slam.loops import _reprojection_gap
+
+    intrinsics = torch.tensor([200.0, 180.0, 31.5, 23.5], dtype=torch.float64)
+    disp = torch.full((48, 64), 0.1, dtype=torch.float64)
+    pixels = torch.zeros(48, 64, dtype=torch.bool)
+    pixels[10:40, 5:60] = True
+    still = lie.from_matrix(torch.eye(4, dtype=torch.float64))
+    shifted = torch.eye(4, dtype=torch.float64)
+    shifted[0, 3] = 0.1
+    assert _reprojection_gap(disp, intrinsics, still, lie.from_matrix(shifted), pixels) == pytest.approx(2.0, rel=1e-9)
+    theta = np.radians(0.5)
+    turn = torch.eye(4, dtype=torch.float64)
+    turn[:3, :3] = torch.tensor([[np.cos(theta), 0, np.sin(theta)], [0, 1, 0], [-np.sin(theta), 0, np.cos(theta)]])
+    centre = torch.zeros_like(pixels)
+    centre[23, 31] = True  # the ray (−0.5 / fx, 0, 1): a hair off the axis
+    x = -0.5 / 200.0
+    moved = 200.0 * ((np.cos(theta) * x + np.sin(theta)) / (-np.sin(theta) * x + np.cos(theta)) - x)
+    assert _reprojection_gap(disp, intrinsics, still, lie.from_matrix(turn), centre) == pytest.approx(moved, rel=1e-9)
+    assert np.isnan(_reprojection_gap(disp, intrinsics, still, still, torch.zeros_like(pixels)))

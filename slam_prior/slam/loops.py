@@ -10,13 +10,13 @@ Appearance, for a drift larger than that radius: the keyframes whose bags of wor
 (a place seen again is seen again from the next keyframe too; one look-alike facade is not).
 A candidate is accepted when the dense matches of the pair, both directions (seeded by the estimate, and by no
 motion at all for a drift the estimate's seed cannot lead the matcher through), give one relative pose: a
-motion-only fit on each keyframe's depth, the two fits agreeing, a share of the pixels consistent with them, and a
-correction of the current estimate no larger than the drift the path between them can have built up (a false match
-on the repeated facades of a street asks for a jump; a loop is worth less than a false loop costs). The keyframes'
-ORB features must agree too: of their mutual nearest descriptors, a share must fit one pose of the new keyframe on
-the old one's depth (RANSAC PnP). Dense flow alone lets a street of repeated facades and an identical road
-layout pass (the same texture at the same place in the image matches under no motion); distinct features placed
-by their depth do not.
+motion-only fit on each keyframe's depth, the two fits agreeing (on where they put the matched pixels), a share of
+the pixels consistent with them, and a correction of the current estimate no larger than the drift the path between
+them can have built up (a false match on the repeated facades of a street asks for a jump; a loop is worth less
+than a false loop costs). The keyframes' ORB features must agree too: of their mutual nearest descriptors, a share
+must fit one pose of the new keyframe on the old one's depth (RANSAC PnP). Dense flow alone lets a street of
+repeated facades and an identical road layout pass (the same texture at the same place in the image matches under
+no motion); distinct features placed by their depth do not.
 
 A run whose scale is metric (a depth prior or a camera height) closes loops in SE3. A monocular run drifts in
 scale, so its loops are Sim3: the pair's scale ratio is measured from the two keyframes' depths at their matches, the
@@ -56,7 +56,9 @@ class LoopOptions:
     min_inliers: float = 0.2  # share of a keyframe's pixels matched within `inlier_px` of the fitted pose (the
     # end of the 1,800-frame drive meets its start at 20-23 %; a view that only the estimate overlaps: 3 %)
     inlier_px: float = 1.5  # BA px
-    agreement_m: float = 0.3  # the two fits' relative translations differ by at most this (+ 5 % of its length)
+    agreement_px: float = 0.5  # BA px: the two fits move the old keyframe's matched pixels to within this of each
+    # other (median). In pixels, not metres: in a street seen far ahead a sideways shift and a turn move the view
+    # alike, and two fits of one true loop can differ by 0.6 m there (0.3 px; the held-out drive's end, tiny-synth)
     agreement_deg: float = 2.0  # and their rotations by at most this
     drift: float = 0.05  # the correction of the estimate is at most this share of the path between the two
     drift_floor_m: float = 1.0  # (+ this) and at most `drift_deg` (+ 2°) per 100 m of that path
@@ -283,15 +285,16 @@ class LoopCloser:
         if not metric:
             reverse[:3] /= scale  # in the old keyframe's units, as `fitted`
         current = relative_poses(b.poses, torch.tensor([j]), torch.tensor([k]))[0]
-        agree_m, agree_deg = _difference(fitted, reverse)
+        agree_px = _reprojection_gap(b.disps[j], self.graph.intrinsics, fitted, reverse, inliers_jk)
+        agree_deg = _difference(fitted, reverse)[1]
         moved_m, moved_deg = _difference(fitted, current)
         path = _path_length(b.poses[j : k + 1])
         bound_m, bound_deg = self._drift_bound(j, k)
         reasons = []
         if min(share_jk, share_kj) < o.min_inliers:
             reasons.append(f"inliers {100 * share_jk:.0f} / {100 * share_kj:.0f} %")
-        if agree_m > o.agreement_m + 0.05 * float(fitted[:3].norm()) or agree_deg > o.agreement_deg:
-            reasons.append(f"the two fits differ by {agree_m:.2f} m, {agree_deg:.1f}°")
+        if not agree_px <= o.agreement_px or agree_deg > o.agreement_deg:
+            reasons.append(f"the two fits differ by {agree_px:.2f} px, {agree_deg:.1f}°")
         if (metric and moved_m > bound_m) or moved_deg > bound_deg:
             reasons.append(f"a correction of {moved_m:.2f} m, {moved_deg:.1f}° after {path:.0f} m")
         if reasons:
@@ -348,6 +351,21 @@ def _loop_measurement(loop: Loop, sim3: bool) -> torch.Tensor:
     scaled = loop.relative.clone()
     scaled[:3] *= s
     return sim3_of(scaled[None], torch.tensor([s]))[0]
+
+
+def _reprojection_gap(disp: torch.Tensor, intrinsics: torch.Tensor, A: torch.Tensor, B: torch.Tensor,
+                      pixels: torch.Tensor) -> float:
+    """Median distance (px) between where relative poses A and B (7,) put a frame's `pixels` (h, w bool) at its
+    inverse depth `disp` (h, w); NaN without pixels."""
+    if not pixels.any():
+        return float("nan")
+    M = lie.matrix(torch.stack([A, B]).double())
+    v, u = torch.nonzero(pixels, as_tuple=True)
+    X = backproject(disp.double(), intrinsics.double())[v, u]  # (x, y, 1, inverse depth): homogeneous points
+    P = torch.einsum("eab,nb->ena", M[:, :3, :3], X[:, :3]) + M[:, None, :3, 3] * X[None, :, 3:]
+    fx, fy = intrinsics[:2].double()
+    image = torch.stack([fx * P[..., 0], fy * P[..., 1]], -1) / P[..., 2:].clamp_min(1e-9)  # cx, cy cancel
+    return float((image[0] - image[1]).norm(dim=-1).median())
 
 
 def _difference(A: torch.Tensor, B: torch.Tensor) -> tuple[float, float]:
