@@ -256,6 +256,21 @@ def test_the_camera_height_makes_a_monocular_run_metric():
     assert again == scale and stats_again["ground"]["heights"] == ground["heights"]
 
 
+def test_keyframes_of_a_metric_monocular_run_lie_within_the_road_baseline():
+    """Once the road has set the scale, a frame farther than `keyframe_baseline` camera heights from the last
+    keyframe becomes one: at 0.8 m a frame and 0.6 m allowed, every frame (the flow rule alone waits for 2-3)."""
+    poses = drive(24)
+    ground = GroundOptions(keyframe_baseline=0.4)
+    system = SlamSystem(SlamConfig(camera_height=1.5, ground=ground, run_global_ba=False))
+    for frame in frames(Street(seed=3), poses):
+        system.track(frame)
+    result = system.terminate()
+    first_plane = min(int(k) for k in result.stats["ground"]["heights"])
+    metric = result.keyframe_indices[first_plane + ground.lag + 2:]  # made after the first plane's rescale
+    assert len(metric) >= 5
+    assert (np.diff(metric) == 1).all()
+
+
 def test_the_ground_height_plot(tmp_path):
     import cv2
 

@@ -44,6 +44,9 @@ class GroundOptions:
     max_tilt: float = 25.0  # degrees between the first plane's normal and the camera's down axis
     max_change: float = 6.0  # degrees between a plane's world normal and the running ground normal
     refinements: int = 1  # flows seeded by the last plane after the first one seeded by the BA
+    keyframe_baseline: float = 1.1  # camera heights: once the scale is metric, a frame farther than this from the
+    # last keyframe becomes one (a keyframe pair then spans 1.1-2 heights on the synthetic drives and KITTI: farther
+    # apart, most pairs' road flow is lost and their planes fail, eval/results/ground_accuracy.md); 0: no bound
     baselines: bool = True  # also hold the pair's translation to the length the plane gives (slam/baseline.py)
     lag: int = 2  # keyframes a pair's plane waits for, so that the window BA has settled the pair's poses
     prior_tolerance: float = 0.05  # scale bias of the depth prior against the road (|median log| of the ratio of

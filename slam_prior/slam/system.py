@@ -459,7 +459,8 @@ class SlamSystem:
                 return
             if starting:
                 pose = self._two_view_pose(frame.index, last, motion)
-            elif motion.mean_flow > self.config.keyframe_flow or motion.matched < self.config.keyframe_matched:
+            elif (motion.mean_flow > self.config.keyframe_flow or motion.matched < self.config.keyframe_matched
+                  or self._road_baseline_reached(last, motion.pose)):
                 pose = motion.pose
             else:
                 pose = None
@@ -473,6 +474,18 @@ class SlamSystem:
                     self.stats["loop_seconds"] += time.perf_counter() - began
                 last, is_keyframe = k, True
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, is_keyframe))
+
+    def _road_baseline_reached(self, last: int, pose: torch.Tensor) -> bool:
+        """With a camera height and a metric scale, whether a frame at `pose` lies more than
+        `ground.keyframe_baseline` camera heights from keyframe `last`. The flow rule alone spaces a monocular
+        run's keyframes wider than a prior's (the held-out drive: 3.6 m against 2.5 m), where most of the road's
+        flow is lost."""
+        b, c = self.buffer, self.config
+        if (self.ground is None or not c.ground.keyframe_baseline
+                or not b.constrains_scale(b.segment_start(last), last)):
+            return False
+        centres = _camera_to_world(torch.stack([b.poses[last], pose.to(b.poses.dtype)]))[:, :3, 3]
+        return float(np.linalg.norm(centres[1] - centres[0])) > c.ground.keyframe_baseline * c.camera_height
 
     def _unmatched_frame(self, frame: Frame, rgb, features, last: int, motion: Motion, prediction) -> None:
         """Record a frame no keyframe matched: skipped (its pose comes from the filler), or, as the
