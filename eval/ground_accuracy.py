@@ -4,7 +4,8 @@ For pairs of frames `spacing` frames apart on a synthetic drive (flat road at z 
 recorded camera height), the plane that `GroundTracker.fit` finds at the working resolution with the pair's true
 relative pose, its height against the true camera height, with and without the photometric refinement. The
 flow is seeded by the true road plane put `offset` too far below the camera (as a BA whose scale is off seeds
-it): a fit that follows its seed leaves the BA's scale error where it is.
+it): a fit that follows its seed leaves the BA's scale error where it is. A real KITTI sequence (no synthetic.json,
+no ground-truth depth) is compared with `--camera-height` and seeded by a level road at that height.
 
     python eval/ground_accuracy.py runs/demo/data/sequences/00 runs/heldout_400_5/sequences/00 \
         --results eval/results/ground_accuracy.md
@@ -40,21 +41,24 @@ def true_road_plane(frame, camera) -> tuple[np.ndarray, float]:
 
 
 def pair_heights(frames, spacing: int, options: GroundOptions, true_height: float, step: int,
-                 offset: float) -> list:
-    """Relative height errors h / h_true − 1 (NaN: no plane) of the pairs (i, i + spacing), i = 0, step, …"""
+                 offset: float, first: int = 0, last: int | None = None) -> list:
+    """Relative height errors h / h_true − 1 (NaN: no plane) of the pairs (i, i + spacing), i = first,
+    first + step, … up to `last` (None: the end)."""
     config = SlamConfig(camera_height=true_height)
     camera = working_camera(frames[0].intrinsics, config)
     ba_camera = camera.resize(camera.width // config.ba_stride, camera.height // config.ba_stride)
     tracker = GroundTracker(true_height, options, camera, ba_camera)
     nan_seed = np.full((ba_camera.height, ba_camera.width, 2), np.nan, np.float32)
     errors = []
-    for i in range(0, len(frames) - spacing, step):
+    end = len(frames) - spacing if last is None else min(last + 1, len(frames) - spacing)
+    for i in range(first, end, step):
         a, b = frames[i], frames[i + spacing]  # read on demand
         for k, frame in ((i, a), (i + spacing, b)):
             tracker.add_image(k, cv2.resize(frame.rgb, camera.size, interpolation=cv2.INTER_AREA))
         relative = np.linalg.inv(b.gt_pose) @ a.gt_pose  # X_b = R·X_a + t
         R, t = relative[:3, :3], relative[:3, 3]
-        normal, height = true_road_plane(a, a.intrinsics)
+        normal, height = (np.array([0.0, 1.0, 0.0]), true_height) if a.gt_depth is None else \
+            true_road_plane(a, a.intrinsics)
         seed_plane = GroundPlane(normal, height * (1 + offset), np.zeros(1, bool), 1.0)
         seed_ab = plane_seed(seed_plane, R, t, ba_camera, nan_seed)
         seed_ba = plane_seed(plane_in_other_frame(seed_plane, R, t), R.T, -R.T @ t, ba_camera, nan_seed)
@@ -73,30 +77,38 @@ def main(argv: list[str] | None = None) -> int:
                         help="relative height errors of the seeding plane")
     parser.add_argument("--option", nargs="*", default=[], metavar="NAME=VALUE",
                         help="GroundOptions fields to change, e.g. top=0.2")
+    parser.add_argument("--camera-height", type=float, help="m, for real sequences (KITTI: 1.65)")
+    parser.add_argument("--frames", nargs="+", default=[":"], metavar="FIRST:LAST",
+                        help="ranges of the pairs' first frames, one table row each (default: all)")
     parser.add_argument("--results", type=Path)
     args = parser.parse_args(argv)
     text = markdown_header("Road planes against the truth (true relative poses)",
                            script_command("eval/ground_accuracy.py", argv))
-    text += ("| drive | spacing (frames) | baseline m | seed h / h_true − 1 | photometric | pairs | with a plane | "
-             "median h / h_true − 1 | p10 | p90 |\n"
-             "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |\n")
+    text += ("| drive | frames | spacing (frames) | baseline m | seed h / h_true − 1 | photometric | pairs | "
+             "with a plane | median h / h_true − 1 | p10 | p90 |\n"
+             "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |\n")
     changed = {}
     for item in args.option:
         name, value = item.split("=")
         changed[name] = type(getattr(GroundOptions(), name))(float(value) if "." in value else int(value))
+    ranges = [(int(a or 0), int(b) if b else None) for a, b in (r.split(":") for r in args.frames)]
     for folder in args.drives:
-        frames = open_dataset(folder, kind="kitti")
-        height = synthetic_camera_height(folder)
+        synthetic = (folder / "synthetic.json").is_file()
+        if not synthetic and args.camera_height is None:
+            parser.error(f"{folder}: not a synthetic drive: give its --camera-height")
+        frames = open_dataset(folder, kind="kitti", camera=2 if synthetic else 0)  # the real heads: grey camera 0
+        height = synthetic_camera_height(folder) if synthetic else args.camera_height
         poses = np.loadtxt(folder.parent.parent / "poses" / f"{folder.name}.txt").reshape(-1, 3, 4)
-        for spacing in args.spacings:
+        for (first, last), spacing in [(r, s) for r in ranges for s in args.spacings]:
             baseline = np.median(np.linalg.norm(poses[spacing:, :, 3] - poses[:-spacing, :, 3], axis=1)[::args.step])
             for offset, photometric in [(o, p) for o in args.offsets for p in (False, True)]:
                 options = GroundOptions(**{**changed, "photometric": photometric})
-                e = np.array(pair_heights(frames, spacing, options, height, args.step, offset))
+                e = np.array(pair_heights(frames, spacing, options, height, args.step, offset, first, last))
                 ok = e[np.isfinite(e)]
                 stats = [f"{100 * v:+.1f} %" for v in (np.median(ok), *np.percentile(ok, [10, 90]))] if len(ok) \
                     else ["-"] * 3
-                line = (f"| {folder} | {spacing} | {baseline:.2f} | {100 * offset:+.0f} % | "
+                span = "all" if (first, last) == (0, None) else f"{first}–{'' if last is None else last}"
+                line = (f"| {folder} | {span} | {spacing} | {baseline:.2f} | {100 * offset:+.0f} % | "
                         f"{'yes' if photometric else 'no'}"
                         f" | {len(e)} | {len(ok)} | {' | '.join(stats)} |")
                 print(line, flush=True)
