@@ -481,8 +481,11 @@ class SlamSystem:
         run's keyframes wider than a prior's (the held-out drive: 3.6 m against 2.5 m), where most of the road's
         flow is lost."""
         b, c = self.buffer, self.config
-        if (self.ground is None or not c.ground.keyframe_baseline
-                or not b.constrains_scale(b.segment_start(last), last)):
+        if self.ground is None or not c.ground.keyframe_baseline:
+            return False
+        # metric: a road plane has scaled the segment, or the keyframe has a depth prior (not the whole segment's
+        # priors scanned at every frame)
+        if b.segment[last] not in self.ground.scaled_segments and not b.constrains_scale(last, last):
             return False
         centres = _camera_to_world(torch.stack([b.poses[last], pose.to(b.poses.dtype)]))[:, :3, 3]
         return float(np.linalg.norm(centres[1] - centres[0])) > c.ground.keyframe_baseline * c.camera_height
