@@ -1,4 +1,5 @@
-"""How far the road planes of slam/ground.py are from the truth, with the true relative poses.
+"""How far the road planes of slam/ground.py are from the truth, with the true relative poses (synthetic drives, and
+real KITTI sequences against a given camera height).
 
 For pairs of frames `spacing` frames apart on a synthetic drive (flat road at z = 0, so the true plane is at the
 recorded camera height), the plane that `GroundTracker.fit` finds at the working resolution with the pair's true
@@ -41,9 +42,10 @@ def true_road_plane(frame, camera) -> tuple[np.ndarray, float]:
 
 
 def pair_heights(frames, spacing: int, options: GroundOptions, true_height: float, step: int,
-                 offset: float, first: int = 0, last: int | None = None) -> list:
+                 offset: float, first: int = 0, last: int | None = None, synthetic: bool = True) -> list:
     """Relative height errors h / h_true − 1 (NaN: no plane) of the pairs (i, i + spacing), i = first,
-    first + step, … up to `last` (None: the end)."""
+    first + step, … up to `last` inclusive (None: the end); the flow seeded by the true road plane of a
+    `synthetic` drive's ground truth, else by a level road at `true_height`."""
     config = SlamConfig(camera_height=true_height)
     camera = working_camera(frames[0].intrinsics, config)
     ba_camera = camera.resize(camera.width // config.ba_stride, camera.height // config.ba_stride)
@@ -57,8 +59,7 @@ def pair_heights(frames, spacing: int, options: GroundOptions, true_height: floa
             tracker.add_image(k, cv2.resize(frame.rgb, camera.size, interpolation=cv2.INTER_AREA))
         relative = np.linalg.inv(b.gt_pose) @ a.gt_pose  # X_b = R·X_a + t
         R, t = relative[:3, :3], relative[:3, 3]
-        normal, height = (np.array([0.0, 1.0, 0.0]), true_height) if a.gt_depth is None else \
-            true_road_plane(a, a.intrinsics)
+        normal, height = true_road_plane(a, a.intrinsics) if synthetic else (np.array([0.0, 1.0, 0.0]), true_height)
         seed_plane = GroundPlane(normal, height * (1 + offset), np.zeros(1, bool), 1.0)
         seed_ab = plane_seed(seed_plane, R, t, ba_camera, nan_seed)
         seed_ba = plane_seed(plane_in_other_frame(seed_plane, R, t), R.T, -R.T @ t, ba_camera, nan_seed)
@@ -70,7 +71,7 @@ def pair_heights(frames, spacing: int, options: GroundOptions, true_height: floa
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("drives", nargs="+", type=Path, help="synthetic drive sequence folders")
+    parser.add_argument("drives", nargs="+", type=Path, help="sequence folders: synthetic drives or real KITTI")
     parser.add_argument("--spacings", nargs="+", type=int, default=[1, 2, 3, 4])
     parser.add_argument("--step", type=int, default=5, help="frames between the pairs' first frames")
     parser.add_argument("--offsets", nargs="+", type=float, default=[-0.1, 0.0, 0.1],
@@ -79,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="GroundOptions fields to change, e.g. top=0.2")
     parser.add_argument("--camera-height", type=float, help="m, for real sequences (KITTI: 1.65)")
     parser.add_argument("--frames", nargs="+", default=[":"], metavar="FIRST:LAST",
-                        help="ranges of the pairs' first frames, one table row each (default: all)")
+                        help="ranges of the pairs' first frames, both ends included, one table row each "
+                             "(default: all)")
     parser.add_argument("--results", type=Path)
     args = parser.parse_args(argv)
     text = markdown_header("Road planes against the truth (true relative poses)",
@@ -91,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     for item in args.option:
         name, value = item.split("=")
         changed[name] = type(getattr(GroundOptions(), name))(float(value) if "." in value else int(value))
+    if any(r.count(":") != 1 for r in args.frames):
+        parser.error("--frames: give each range as FIRST:LAST (either may be left out)")
     ranges = [(int(a or 0), int(b) if b else None) for a, b in (r.split(":") for r in args.frames)]
     for folder in args.drives:
         synthetic = (folder / "synthetic.json").is_file()
@@ -100,10 +104,12 @@ def main(argv: list[str] | None = None) -> int:
         height = synthetic_camera_height(folder) if synthetic else args.camera_height
         poses = np.loadtxt(folder.parent.parent / "poses" / f"{folder.name}.txt").reshape(-1, 3, 4)
         for (first, last), spacing in [(r, s) for r in ranges for s in args.spacings]:
-            baseline = np.median(np.linalg.norm(poses[spacing:, :, 3] - poses[:-spacing, :, 3], axis=1)[::args.step])
+            steps = np.linalg.norm(poses[spacing:, :, 3] - poses[:-spacing, :, 3], axis=1)
+            baseline = np.median(steps[first : None if last is None else last + 1 : args.step])
             for offset, photometric in [(o, p) for o in args.offsets for p in (False, True)]:
                 options = GroundOptions(**{**changed, "photometric": photometric})
-                e = np.array(pair_heights(frames, spacing, options, height, args.step, offset, first, last))
+                e = np.array(pair_heights(frames, spacing, options, height, args.step, offset, first, last,
+                                          synthetic))
                 ok = e[np.isfinite(e)]
                 stats = [f"{100 * v:+.1f} %" for v in (np.median(ok), *np.percentile(ok, [10, 90]))] if len(ok) \
                     else ["-"] * 3

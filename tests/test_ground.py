@@ -198,6 +198,9 @@ def test_camera_height_is_checked():
     for bad in (0.0, -1.65, float("nan"), float("inf"), 10.5, "1.65"):
         with pytest.raises(SlamPriorError, match="camera height"):
             SlamConfig(camera_height=bad)
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(SlamPriorError, match="keyframe_baseline"):
+            GroundOptions(keyframe_baseline=bad)
 
 
 def _run(camera_height):
@@ -265,7 +268,7 @@ def test_keyframes_of_a_metric_monocular_run_lie_within_the_road_baseline():
     for frame in frames(Street(seed=3), poses):
         system.track(frame)
     result = system.terminate()
-    first_plane = min(int(k) for k in result.stats["ground"]["heights"])
+    first_plane = list(result.keyframe_indices).index(min(int(k) for k in result.stats["ground"]["heights"]))
     metric = result.keyframe_indices[first_plane + ground.lag + 2:]  # made after the first plane's rescale
     assert len(metric) >= 5
     assert (np.diff(metric) == 1).all()

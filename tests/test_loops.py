@@ -178,8 +178,9 @@ def test_a_look_alike_found_by_appearance_is_rejected_by_the_geometry():
 
 
 def test_the_fits_agreement_is_the_gap_between_where_they_put_the_pixels():
-    """A sideways shift of 0.1 m moves pixels at 10 m by fx · 0.01 px; a turn by θ moves the centre pixel by
-    fx · tan θ, whatever its depth."""
+    """A sideways shift of 0.1 m moves pixels at 10 m by fx · 0.01 px; a turn moves a pixel as its ray turns,
+    whatever its depth; a turn and a shift together as `reproject` puts the pixels."""
+    from slam_prior.geometry.projective import reproject
     from slam_prior.slam.loops import _reprojection_gap
 
     intrinsics = torch.tensor([200.0, 180.0, 31.5, 23.5], dtype=torch.float64)
@@ -193,9 +194,22 @@ def test_the_fits_agreement_is_the_gap_between_where_they_put_the_pixels():
     theta = np.radians(0.5)
     turn = torch.eye(4, dtype=torch.float64)
     turn[:3, :3] = torch.tensor([[np.cos(theta), 0, np.sin(theta)], [0, 1, 0], [-np.sin(theta), 0, np.cos(theta)]])
-    centre = torch.zeros_like(pixels)
-    centre[23, 31] = True  # the ray (−0.5 / fx, 0, 1): a hair off the axis
-    x = -0.5 / 200.0
-    moved = 200.0 * ((np.cos(theta) * x + np.sin(theta)) / (-np.sin(theta) * x + np.cos(theta)) - x)
-    assert _reprojection_gap(disp, intrinsics, still, lie.from_matrix(turn), centre) == pytest.approx(moved, rel=1e-9)
+    one = torch.zeros_like(pixels)
+    one[23, 31] = True  # the ray (−0.5 / fx, −0.5 / fy, 1)
+    x, y = -0.5 / 200.0, -0.5 / 180.0
+    z = -np.sin(theta) * x + np.cos(theta)
+    moved = np.hypot(200.0 * ((np.cos(theta) * x + np.sin(theta)) / z - x), 180.0 * (y / z - y))
+    for depth in (0.1, 0.01):  # 10 m and 100 m
+        gap = _reprojection_gap(torch.full_like(disp, depth), intrinsics, still, lie.from_matrix(turn), one)
+        assert gap == pytest.approx(moved, rel=1e-9)
+    both = turn.clone()
+    both[:3, 3] = torch.tensor([0.3, -0.1, 1.2], dtype=torch.float64)
+    ramp = 0.05 + 0.002 * torch.arange(64, dtype=torch.float64).expand(48, 64)  # depths 7-20 m
+    moving = lie.from_matrix(both)
+    rep = reproject(torch.stack([still, moving]), ramp[None].expand(2, -1, -1), intrinsics, torch.tensor([0]),
+                    torch.tensor([1]))
+    v, u = torch.nonzero(pixels, as_tuple=True)
+    start = torch.stack([u, v], -1).double()
+    expected = float((rep.coords[0][v, u] - start).norm(dim=-1).median())
+    assert _reprojection_gap(ramp, intrinsics, still, moving, pixels) == pytest.approx(expected, rel=1e-9)
     assert np.isnan(_reprojection_gap(disp, intrinsics, still, still, torch.zeros_like(pixels)))

@@ -56,10 +56,13 @@ class GroundOptions:
     max_photometric_change: float = 0.15  # relative height change beyond which the photometric plane is not taken
 
     def __post_init__(self) -> None:
-        if self.refinements < 1:
-            from slam_prior.errors import SlamPriorError
+        from slam_prior.errors import SlamPriorError
 
+        if self.refinements < 1:
             raise SlamPriorError(f"ground refinements {self.refinements}: at least 1 (the first plane is lenient)")
+        if not self.keyframe_baseline >= 0:
+            raise SlamPriorError(f"ground keyframe_baseline {self.keyframe_baseline}: camera heights, 0 or more "
+                                 "(0: no bound)")
 
 
 @dataclass
