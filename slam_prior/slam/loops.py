@@ -359,13 +359,10 @@ def _reprojection_gap(disp: torch.Tensor, intrinsics: torch.Tensor, A: torch.Ten
     inverse depth `disp` (h, w); NaN without pixels."""
     if not pixels.any():
         return float("nan")
-    M = lie.matrix(torch.stack([A, B]).double())
-    v, u = torch.nonzero(pixels, as_tuple=True)
-    X = backproject(disp.double(), intrinsics.double())[v, u]  # (x, y, 1, inverse depth): homogeneous points
-    P = torch.einsum("eab,nb->ena", M[:, :3, :3], X[:, :3]) + M[:, None, :3, 3] * X[None, :, 3:]
-    fx, fy = intrinsics[:2].double()
-    image = torch.stack([fx * P[..., 0], fy * P[..., 1]], -1) / P[..., 2:].clamp_min(1e-9)  # cx, cy cancel
-    return float((image[0] - image[1]).norm(dim=-1).median())
+    poses = torch.stack([lie.identity(1, dtype=torch.float64)[0], A.double(), B.double()])
+    rep = reproject(poses, disp.double()[None].expand(3, -1, -1), intrinsics.double(), torch.tensor([0, 0]),
+                    torch.tensor([1, 2]))
+    return float((rep.coords[0][pixels] - rep.coords[1][pixels]).norm(dim=-1).median())
 
 
 def _difference(A: torch.Tensor, B: torch.Tensor) -> tuple[float, float]:
