@@ -125,3 +125,58 @@ def test_invalid_prior_values_are_ignored():
     assert torch.isfinite(d).all() and torch.isfinite(est).all()
     assert _pose_error(est, poses) < 1e-6
     assert float((d / disps - 1).abs().max()) < 1e-4
+
+
+def _twist(xi: torch.Tensor) -> torch.Tensor:
+    """4×4 matrix of a tangent [v, ω] (differentiable at 0, unlike a closed-form exp)."""
+    v, w = xi[:3], xi[3:]
+    out = torch.zeros(4, 4, dtype=xi.dtype)
+    out[0, 1], out[0, 2], out[1, 2] = -w[2], w[1], -w[0]
+    out[1, 0], out[2, 0], out[2, 1] = w[2], -w[1], w[0]
+    out[:3, 3] = v
+    return out
+
+
+def test_one_step_is_the_gauss_newton_step_of_the_whole_system():
+    # the step of the Schur-reduced solve against the normal equations of every pose and inverse depth at once,
+    # built from autograd's Jacobian of the weighted residuals; one chunk of edges and one per source frame
+    poses, disps, ii, jj, target, weight, g = _world(n=3, seed=5)
+    start = lie.retract(poses, 0.01 * torch.randn(3, 6, generator=g, dtype=torch.float64))
+    start[0] = poses[0]
+    d0 = disps * (1 + 0.05 * torch.randn(disps.shape, generator=g, dtype=torch.float64))
+    weight = weight * (0.5 + torch.rand(weight.shape, generator=g, dtype=torch.float64))
+    eta = 1e-3
+    M0 = lie.matrix(start)
+
+    def residuals(x):  # x: [ξ_1, ξ_2, inverse depths]; left perturbations Exp(ξ)·T of the two free poses
+        M = torch.stack([M0[0]] + [torch.linalg.matrix_exp(_twist(x[6 * k:6 * k + 6])) @ M0[k + 1]
+                                   for k in range(2)])
+        p = torch.cat([M[:, :3, 3], _quaternions(M[:, :3, :3])], dim=1)
+        rep = reproject(p, d0 + x[12:].reshape(d0.shape), INTR, ii, jj)
+        return ((target - rep.coords) * weight.sqrt()).reshape(-1)
+
+    x0 = torch.zeros(12 + d0.numel(), dtype=torch.float64)
+    J = torch.autograd.functional.jacobian(residuals, x0)
+    A = J.T @ J
+    A[12:, 12:] += eta * torch.eye(d0.numel(), dtype=torch.float64)
+    A[:12, :12] += 1e-9 * torch.eye(12, dtype=torch.float64)
+    step = torch.linalg.solve(A, -J.T @ residuals(x0))
+    expected_poses = lie.retract(start[1:], step[:12].reshape(2, 6))
+    expected_disps = d0 + step[12:].reshape(d0.shape)
+    for chunk in (96, 1):
+        options = BAOptions(iterations=1, lm=0.0, eta=eta, huber_px=1e9, gate_ratio=0.0, edge_chunk=chunk,
+                            linearise_dtype=torch.float64)
+        est, d, _ = dense_ba(start, d0, INTR, ii, jj, target, weight, torch.tensor([True, False, False]),
+                             options=options)
+        assert _pose_error(est[1:], expected_poses) < 1e-9
+        assert float((d - expected_disps).abs().max() / expected_disps.abs().max()) < 1e-9
+        assert float(step[:12].abs().max()) > 1e-3  # the step is not nothing
+
+
+def _quaternions(R: torch.Tensor) -> torch.Tensor:
+    """[qx, qy, qz, qw] of rotation matrices (..., 3, 3) near the identity (w > 0), differentiable."""
+    w = 0.5 * torch.sqrt(1 + R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2])
+    x = (R[..., 2, 1] - R[..., 1, 2]) / (4 * w)
+    y = (R[..., 0, 2] - R[..., 2, 0]) / (4 * w)
+    z = (R[..., 1, 0] - R[..., 0, 1]) / (4 * w)
+    return torch.stack([x, y, z, w], dim=-1)

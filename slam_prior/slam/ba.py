@@ -67,7 +67,12 @@ def _source_chunks(ii: torch.Tensor, size: int) -> list[torch.Tensor]:
 
 
 def _linearise(poses, disps, intr, ii, jj, target, weight, opt: BAOptions, dtype):
-    """Per-edge Jacobian products for one chunk of edges, computed in `dtype`, returned in float64."""
+    """Per-edge Jacobian products for one chunk of edges, computed in `dtype`, returned in float64.
+
+    Returns H (E, 12, 12) and g (E, 12) of the edge's two poses [ξ_i, ξ_j], the depth-pose products of the
+    j side Ej (E, P, 6) with the map B (E, 6, 6) to the i side (a pixel's full row is [Ej·B, Ej]), the depth
+    diagonal Ck and gradient wk (E, P) and the weighted cost.
+    """
     poses, disps, intr, target, weight = (x.to(dtype) for x in (poses, disps, intr, target, weight))
     rep = reproject(poses, disps, intr, ii, jj, jacobians=True)
     E = len(ii)
@@ -82,16 +87,23 @@ def _linearise(poses, disps, intr, ii, jj, target, weight, opt: BAOptions, dtype
     wJ = w[..., None] * Jj
     flat_wJt = wJ.reshape(E, -1, 6).transpose(1, 2)  # (E, 6, 2P)
     Hjj = flat_wJt @ Jj.reshape(E, -1, 6)
-    gj = (flat_wJt @ r.reshape(E, -1, 1))[..., 0]
-    Ej = (Jd[..., None, :] @ wJ)[..., 0, :]  # (E, P, 6)
+    gj = (r.reshape(E, 1, -1) @ wJ.reshape(E, -1, 6))[:, 0]
+    Ej = Jd[..., 0, None] * wJ[..., 0, :] + Jd[..., 1, None] * wJ[..., 1, :]  # (E, P, 6)
     Bt = B.transpose(1, 2)
     H = torch.cat([torch.cat([Bt @ Hjj @ B, Bt @ Hjj], dim=2), torch.cat([Hjj @ B, Hjj], dim=2)], dim=1)
     g = torch.cat([(Bt @ gj[..., None])[..., 0], gj], dim=1)  # (E, 12)
-    Ek = torch.cat([Ej @ B, Ej], dim=-1)  # (E, P, 12)
     Ck = (w * Jd * Jd).sum(-1)  # (E, P)
     wk = (w * Jd * r).sum(-1)  # (E, P)
     cost = (w * r * r).sum()
-    return tuple(x.double() for x in (H, g, Ek, Ck, wk, cost))
+    return tuple(x.double() for x in (H, g, Ej, B, Ck, wk, cost))
+
+
+def _to_both_sides(q: torch.Tensor, Ba: torch.Tensor, Bb: torch.Tensor) -> torch.Tensor:
+    """(K, 12, 12) blocks [[Baᵀ q Bb, Baᵀ q], [q Bb, q]] of j-side products q (K, 6, 6): the products of the
+    full rows [Ej_a·Ba, Ej_a] and [Ej_b·Bb, Ej_b] from those of their j sides."""
+    qB = q @ Bb
+    Bt = Ba.transpose(1, 2)
+    return torch.cat([torch.cat([Bt @ qB, Bt @ q], dim=2), torch.cat([qB, q], dim=2)], dim=1)
 
 
 def _scatter_blocks(S: PoseSystem, rows_a, rows_b, Q):
@@ -101,19 +113,21 @@ def _scatter_blocks(S: PoseSystem, rows_a, rows_b, Q):
             S.add(ra, rb, Q[:, 6 * a:6 * a + 6, 6 * b:6 * b + 6])
 
 
-def _schur_update(S, ci, cj, G, Ek) -> None:
-    """S −= E C⁻¹ Eᵀ for edges (ci, cj): one product per source frame over its edges' pixels."""
+def _schur_update(S, ci, cj, G, Ej, B) -> None:
+    """S −= E C⁻¹ Eᵀ for edges (ci, cj): one product per source frame over its edges' pixels, on the 6-wide j
+    sides (G = Ej / C), mapped to both poses of each edge by B afterwards (a quarter of the products)."""
     rows_a, rows_b, blocks = [], [], []
     for src in torch.unique(ci).tolist():
         e = torch.nonzero(ci == src).flatten()
-        m, P = len(e), Ek.shape[1]
-        Gs = G[e].permute(0, 2, 1).reshape(m * 12, P)
-        Es = Ek[e].permute(0, 2, 1).reshape(m * 12, P)
-        Q = (Gs @ Es.T).reshape(m, 12, m, 12).permute(0, 2, 1, 3).reshape(m * m, 12, 12)
+        m, P = len(e), Ej.shape[1]
+        Gs = G[e].permute(0, 2, 1).reshape(m * 6, P)
+        Es = Ej[e].permute(0, 2, 1).reshape(m * 6, P)
+        q = (Gs @ Es.T).reshape(m, 6, m, 6).permute(0, 2, 1, 3).reshape(m * m, 6, 6)
         a, b = torch.meshgrid(e, e, indexing="ij")
-        rows_a.append(a.reshape(-1))
-        rows_b.append(b.reshape(-1))
-        blocks.append(Q)
+        a, b = a.reshape(-1), b.reshape(-1)
+        rows_a.append(a)
+        rows_b.append(b)
+        blocks.append(_to_both_sides(q, B[a], B[b]))
     ka, kb, Q = torch.cat(rows_a), torch.cat(rows_b), torch.cat(blocks)
     _scatter_blocks(S, (ci[ka], cj[ka]), (ci[kb], cj[kb]), -Q)
 
@@ -173,8 +187,8 @@ def dense_ba(
         cached = {}
         for n, idx in enumerate(chunks):
             ci, cj = ii[idx], jj[idx]
-            H, g, Ek, Ck, wk, c = _linearise(poses, disps, intr, ci, cj, target[idx], weight[idx], opt,
-                                             opt.linearise_dtype)
+            H, g, Ej, B, Ck, wk, c = _linearise(poses, disps, intr, ci, cj, target[idx], weight[idx], opt,
+                                                opt.linearise_dtype)
             cost += float(c)
             _scatter_blocks(S, (ci, cj), (ci, cj), H)
             rhs.index_add_(0, ci, g[:, :6])
@@ -185,13 +199,13 @@ def dense_ba(
             Csrc = torch.zeros(len(src), P, dtype=f64).index_add_(0, local, Ck)
             C[src] = Csrc + C[src] + opt.lm * Csrc
             wd[src] = wd[src] + torch.zeros(len(src), P, dtype=f64).index_add_(0, local, wk)
-            G = Ek / C[ci][..., None]
-            _schur_update(S, ci, cj, G, Ek)
-            u = torch.einsum("epa,ep->ea", G, wd[ci])
-            rhs.index_add_(0, ci, -u[:, :6])
-            rhs.index_add_(0, cj, -u[:, 6:])
+            G = Ej / C[ci][..., None]
+            _schur_update(S, ci, cj, G, Ej, B)
+            uj = (wd[ci][:, None, :] @ G)[:, 0]  # (E, 6); the i side is Bᵀ uj
+            rhs.index_add_(0, ci, -(B.transpose(1, 2) @ uj[..., None])[..., 0])
+            rhs.index_add_(0, cj, -uj)
             if len(chunks) == 1:
-                cached[n] = Ek
+                cached[n] = Ej, B
         if baselines is not None and len(baselines.ii):
             r, J = linearise_baselines(poses, baselines)
             H = baselines.weight * J[:, :, None] * J[:, None, :]
@@ -210,9 +224,10 @@ def dense_ba(
         back = torch.zeros(N, P, dtype=f64)
         for n, idx in enumerate(chunks):
             ci, cj = ii[idx], jj[idx]
-            Ek = cached[n] if n in cached else _linearise(
-                poses, disps, intr, ci, cj, target[idx], weight[idx], opt, opt.linearise_dtype)[2]
-            back.index_add_(0, ci, torch.einsum("epa,ea->ep", Ek, torch.cat([dx[ci], dx[cj]], dim=-1)))
+            Ej, B = cached[n] if n in cached else _linearise(
+                poses, disps, intr, ci, cj, target[idx], weight[idx], opt, opt.linearise_dtype)[2:4]
+            step = (B @ dx[ci][..., None])[..., 0] + dx[cj]  # a pixel's row [Ej·B, Ej] times [dx_i, dx_j]
+            back.index_add_(0, ci, (Ej @ step[..., None])[..., 0])
         dz = (wd - back) / C
         poses = lie.retract(poses, dx)
         disps = (disps + dz.reshape(N, h, w)).clamp(min=opt.min_disp)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,6 +10,7 @@ import torch
 from slam_prior.camera import pixel_coordinates
 from slam_prior.geometry import lie
 from slam_prior.geometry.projective import induced_flow, reproject
+from slam_prior.geometry.rotation import rotation_angle_deg
 from slam_prior.slam.ba import BAOptions
 from slam_prior.slam.correspondence import CorrespondenceSource
 from slam_prior.slam.keyframes import KeyframeBuffer
@@ -96,5 +96,6 @@ class MotionFilter:
         explained = float(fits.sum() / good.sum()) if good.any() else 0.0
         # the induced flow counts the pixels that failed to match; the matched flow does not depend on the
         # keyframe's depth, which is only a guess before the first BA of a monocular run
-        turn = math.degrees(float(lie.log(lie.compose(pose, lie.inverse(pose_guess)))[3:].norm()))
+        rotations = lie.matrix(torch.stack([pose, pose_guess]))[:, :3, :3]
+        turn = float(rotation_angle_deg((rotations[0] @ rotations[1].T).numpy()))
         return Motion(max(induced, raw), matched, pose, target, weight, explained, turn)
