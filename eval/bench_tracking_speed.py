@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
              "the loop search, the vertical lines, the road planes (what the tracking waited for), and the rest (the "
              "motion filter, the bookkeeping). t_rel, ATE and keyframes of the first run; \"same\": every run's "
              "trajectory equals the first tree's first run bit for bit.\n\n"
-             "| case | tree | tracking frames/s | range | track | keyframes | loops | verticals | road | rest "
+             "| case | tree | tracking frames/s | range | track | new keyframes | loops | verticals | road | rest "
              "| final BA s | keyframes | t_rel % | ATE m | same |\n"
              "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |\n")
     with tempfile.TemporaryDirectory() as scratch:

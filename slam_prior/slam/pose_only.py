@@ -38,9 +38,10 @@ def refine_pose(
         w = robust_weights(r[None], (weight * rep.valid[0, ..., None]).reshape(1, -1, 2), robust.huber_px,
                            robust.gate_ratio, robust.gate_px)[0]
         r = torch.where(w > 0, r, torch.zeros_like(r))
-        J = rep.Jj[0].reshape(-1, 2, 6)
-        H = torch.einsum("pca,pc,pcb->ab", J, w, J)
-        g = torch.einsum("pca,pc,pc->a", J, w, r)
+        J = rep.Jj[0].reshape(-1, 6)  # (2P, 6): both axes of every pixel
+        wJt = (w.reshape(-1, 1) * J).T
+        H = wJt @ J
+        g = wJt @ r.reshape(-1)
         H = H + damping * torch.diag(torch.diagonal(H)) + 1e-9 * torch.eye(6, dtype=H.dtype)
         step = torch.linalg.solve(H, g)
         pose = lie.retract(pose, step)
