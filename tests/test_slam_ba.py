@@ -128,18 +128,28 @@ def test_invalid_prior_values_are_ignored():
 
 
 def _twist(xi: torch.Tensor) -> torch.Tensor:
-    """4×4 matrix of a tangent [v, ω] (differentiable at 0, unlike a closed-form exp)."""
-    v, w = xi[:3], xi[3:]
+    """4×4 matrix of a tangent [v, ω], whose matrix exponential (differentiable at 0, unlike the closed form) is the
+    pose perturbation."""
     out = torch.zeros(4, 4, dtype=xi.dtype)
-    out[0, 1], out[0, 2], out[1, 2] = -w[2], w[1], -w[0]
-    out[1, 0], out[2, 0], out[2, 1] = w[2], -w[1], w[0]
-    out[:3, 3] = v
+    out[:3, :3] = lie.hat(xi[3:])
+    out[:3, 3] = xi[:3]
     return out
+
+
+def _quaternions(R: torch.Tensor) -> torch.Tensor:
+    """[qx, qy, qz, qw] of rotation matrices (..., 3, 3) near the identity (w > 0), differentiable."""
+    w = 0.5 * torch.sqrt(1 + R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2])
+    x = (R[..., 2, 1] - R[..., 1, 2]) / (4 * w)
+    y = (R[..., 0, 2] - R[..., 2, 0]) / (4 * w)
+    z = (R[..., 1, 0] - R[..., 0, 1]) / (4 * w)
+    return torch.stack([x, y, z, w], dim=-1)
 
 
 def test_one_step_is_the_gauss_newton_step_of_the_whole_system():
     # the step of the Schur-reduced solve against the normal equations of every pose and inverse depth at once,
-    # built from autograd's Jacobian of the weighted residuals; one chunk of edges and one per source frame
+    # built from autograd's Jacobian of the weighted residuals; one chunk of edges and one per source frame. In
+    # float64, without Huber, gate, prior or LM factor (the BA's LM damps the reduced system, which has no
+    # counterpart in the whole one): the algebra of the reduction and the back-substitution
     poses, disps, ii, jj, target, weight, g = _world(n=3, seed=5)
     start = lie.retract(poses, 0.01 * torch.randn(3, 6, generator=g, dtype=torch.float64))
     start[0] = poses[0]
@@ -156,13 +166,14 @@ def test_one_step_is_the_gauss_newton_step_of_the_whole_system():
         return ((target - rep.coords) * weight.sqrt()).reshape(-1)
 
     x0 = torch.zeros(12 + d0.numel(), dtype=torch.float64)
-    J = torch.autograd.functional.jacobian(residuals, x0)
+    J = torch.autograd.functional.jacobian(residuals, x0, vectorize=True, strategy="forward-mode")
     A = J.T @ J
     A[12:, 12:] += eta * torch.eye(d0.numel(), dtype=torch.float64)
     A[:12, :12] += 1e-9 * torch.eye(12, dtype=torch.float64)
     step = torch.linalg.solve(A, -J.T @ residuals(x0))
     expected_poses = lie.retract(start[1:], step[:12].reshape(2, 6))
     expected_disps = d0 + step[12:].reshape(d0.shape)
+    assert float(step[:12].abs().max()) > 1e-3  # the step is not nothing
     for chunk in (96, 1):
         options = BAOptions(iterations=1, lm=0.0, eta=eta, huber_px=1e9, gate_ratio=0.0, edge_chunk=chunk,
                             linearise_dtype=torch.float64)
@@ -170,13 +181,3 @@ def test_one_step_is_the_gauss_newton_step_of_the_whole_system():
                              options=options)
         assert _pose_error(est[1:], expected_poses) < 1e-9
         assert float((d - expected_disps).abs().max() / expected_disps.abs().max()) < 1e-9
-        assert float(step[:12].abs().max()) > 1e-3  # the step is not nothing
-
-
-def _quaternions(R: torch.Tensor) -> torch.Tensor:
-    """[qx, qy, qz, qw] of rotation matrices (..., 3, 3) near the identity (w > 0), differentiable."""
-    w = 0.5 * torch.sqrt(1 + R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2])
-    x = (R[..., 2, 1] - R[..., 1, 2]) / (4 * w)
-    y = (R[..., 0, 2] - R[..., 2, 0]) / (4 * w)
-    z = (R[..., 1, 0] - R[..., 0, 1]) / (4 * w)
-    return torch.stack([x, y, z, w], dim=-1)

@@ -87,11 +87,11 @@ def reproject(
     iz2 = iz * iz
     # written into one tensor rather than stacked (the stacks' copies took a third of the time)
     Jj = torch.empty(Z.shape + (2, 6), dtype=Z.dtype, device=Z.device)
-    u, v = Jj[..., 0, :], Jj[..., 1, :]
-    u[..., 0], u[..., 1], u[..., 2] = fx * W * iz, 0.0, -fx * X * W * iz2
-    u[..., 3], u[..., 4], u[..., 5] = -fx * X * Y * iz2, fx * (1 + X * X * iz2), -fx * Y * iz
-    v[..., 0], v[..., 1], v[..., 2] = 0.0, fy * W * iz, -fy * Y * W * iz2
-    v[..., 3], v[..., 4], v[..., 5] = -fy * (1 + Y * Y * iz2), fy * X * Y * iz2, fy * X * iz
+    Ju, Jv = Jj[..., 0, :], Jj[..., 1, :]  # the rows of d u / d ξ_j and d v / d ξ_j
+    Ju[..., 0], Ju[..., 1], Ju[..., 2] = fx * W * iz, 0.0, -fx * X * W * iz2
+    Ju[..., 3], Ju[..., 4], Ju[..., 5] = -fx * X * Y * iz2, fx * (1 + X * X * iz2), -fx * Y * iz
+    Jv[..., 0], Jv[..., 1], Jv[..., 2] = 0.0, fy * W * iz, -fy * Y * W * iz2
+    Jv[..., 3], Jv[..., 4], Jv[..., 5] = -fy * (1 + Y * Y * iz2), fy * X * Y * iz2, fy * X * iz
     tx, ty, tz = (t[:, k, None, None] for k in range(3))
     Jd = torch.stack([fx * (tx * iz - X * tz * iz2), fy * (ty * iz - Y * tz * iz2)], dim=-1)
     return Reprojection(coords, valid, Jj, Jd, lie.adjoint_of_matrix(M))

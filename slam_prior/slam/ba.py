@@ -87,6 +87,8 @@ def _linearise(poses, disps, intr, ii, jj, target, weight, opt: BAOptions, dtype
     wJ = w[..., None] * Jj
     flat_wJt = wJ.reshape(E, -1, 6).transpose(1, 2)  # (E, 6, 2P)
     Hjj = flat_wJt @ Jj.reshape(E, -1, 6)
+    # one row-vector product per edge, 4x faster than wJᵀ r at these sizes; its float32 rounding depends on the
+    # number of edges in the chunk (the step of a problem with a free scale moves by 1e-5 between chunk sizes)
     gj = (r.reshape(E, 1, -1) @ wJ.reshape(E, -1, 6))[:, 0]
     Ej = Jd[..., 0, None] * wJ[..., 0, :] + Jd[..., 1, None] * wJ[..., 1, :]  # (E, P, 6)
     Bt = B.transpose(1, 2)
@@ -113,16 +115,16 @@ def _scatter_blocks(S: PoseSystem, rows_a, rows_b, Q):
             S.add(ra, rb, Q[:, 6 * a:6 * a + 6, 6 * b:6 * b + 6])
 
 
-def _schur_update(S, ci, cj, G, Ej, B) -> None:
+def _schur_update(S, ci, cj, EjC, Ej, B) -> None:
     """S −= E C⁻¹ Eᵀ for edges (ci, cj): one product per source frame over its edges' pixels, on the 6-wide j
-    sides (G = Ej / C), mapped to both poses of each edge by B afterwards (a quarter of the products)."""
+    sides (EjC = Ej / C), expanded to both poses' blocks afterwards, B on the i side (a quarter of the products)."""
     rows_a, rows_b, blocks = [], [], []
     for src in torch.unique(ci).tolist():
         e = torch.nonzero(ci == src).flatten()
         m, P = len(e), Ej.shape[1]
-        Gs = G[e].permute(0, 2, 1).reshape(m * 6, P)
+        Cs = EjC[e].permute(0, 2, 1).reshape(m * 6, P)
         Es = Ej[e].permute(0, 2, 1).reshape(m * 6, P)
-        q = (Gs @ Es.T).reshape(m, 6, m, 6).permute(0, 2, 1, 3).reshape(m * m, 6, 6)
+        q = (Cs @ Es.T).reshape(m, 6, m, 6).permute(0, 2, 1, 3).reshape(m * m, 6, 6)
         a, b = torch.meshgrid(e, e, indexing="ij")
         a, b = a.reshape(-1), b.reshape(-1)
         rows_a.append(a)
@@ -199,9 +201,9 @@ def dense_ba(
             Csrc = torch.zeros(len(src), P, dtype=f64).index_add_(0, local, Ck)
             C[src] = Csrc + C[src] + opt.lm * Csrc
             wd[src] = wd[src] + torch.zeros(len(src), P, dtype=f64).index_add_(0, local, wk)
-            G = Ej / C[ci][..., None]
-            _schur_update(S, ci, cj, G, Ej, B)
-            uj = (wd[ci][:, None, :] @ G)[:, 0]  # (E, 6); the i side is Bᵀ uj
+            EjC = Ej / C[ci][..., None]
+            _schur_update(S, ci, cj, EjC, Ej, B)
+            uj = (wd[ci][:, None, :] @ EjC)[:, 0]  # (E, 6); the i side is Bᵀ uj
             rhs.index_add_(0, ci, -(B.transpose(1, 2) @ uj[..., None])[..., 0])
             rhs.index_add_(0, cj, -uj)
             if len(chunks) == 1:

@@ -19,8 +19,9 @@ def robust_weights(r: torch.Tensor, w: torch.Tensor, huber_px: float, gate_ratio
     in the BA to be corrected. `gate_ratio` 0 turns the gate off. Huber then bounds the residual norm
     (threshold `huber_px`).
     """
-    # written with elementwise ops on the two coordinates, not reductions over the last axis of size 2: 1.5× faster
-    # at the window BA's sizes, the same numbers for finite residuals (reprojections keep theirs finite)
+    # the projection on the epipolar direction and the `used` test are element-wise ops on the two coordinates, not
+    # reductions over the last axis of size 2: 1.5× faster at the window BA's sizes, the same numbers for finite
+    # residuals (reprojections keep theirs finite)
     norm = r.norm(dim=-1, keepdim=True)
     if gate_ratio > 0:
         gated = norm
