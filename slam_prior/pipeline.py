@@ -159,9 +159,21 @@ def run_slam(
           torch_threads(tracking_threads),
           Progress(total=len(frames), unit="frame", desc="slam", enabled=progress) as bar):
         try:
-            for n, (frame, prediction, waited) in enumerate(stream):
+            previous = None  # (frame, prediction as given) of the frame before
+            for n, (frame, given, waited) in enumerate(stream):
                 prior_seconds += waited
-                system.track(frame, prediction)
+                system.track(frame, given)
+                for _ in system.take_promoted():  # the frame before became a keyframe: keep its prior too
+                    before, before_prediction = previous
+                    if isinstance(before_prediction, PendingPrediction):
+                        prior_seconds += before_prediction.seconds
+                        before_prediction = before_prediction() if before_prediction.made else None
+                        predicted += before_prediction is not None
+                    if before_prediction is not None:
+                        keyframe_priors = keyframe_priors or KeyframePriors(system.camera.size)
+                        keyframe_priors.put(before.index, before_prediction)
+                previous = (frame, given)
+                prediction = given
                 if isinstance(prediction, PendingPrediction):
                     prior_seconds += prediction.seconds
                     prediction = prediction() if prediction.made else None

@@ -153,3 +153,10 @@ class ExactMatches(CorrespondenceSource):
         ok = rep.valid[0].numpy() & (self.disps[i].numpy() > 0)
         ok &= (c[..., 0] >= 0) & (c[..., 0] <= w - 1) & (c[..., 1] >= 0) & (c[..., 1] <= h - 1)
         return c, np.repeat(ok[..., None], 2, axis=-1).astype(np.float32)
+
+
+def speeding_up(slow: float = 6.0, fast: float = 24.0, n_slow: int = 5, n: int = 16, fps: float = 10.0) -> np.ndarray:
+    """(n, 4, 4) T_wc down the street at `slow` m/s for `n_slow` frames, then at `fast`, with a lateral sway."""
+    speeds = np.array([slow] * n_slow + [fast] * (n - n_slow))
+    z = np.concatenate([[0.0], np.cumsum(speeds[:-1]) / fps])
+    return np.stack([pose(0.3 * np.sin(0.5 * i), zi) for i, zi in enumerate(z)])

@@ -2,7 +2,7 @@
 
 import numpy as np
 import yaml
-from slam_scene import CAMERA, Street, drive, frames
+from slam_scene import CAMERA, Street, drive, frames, speeding_up
 
 from slam_prior.cli import main
 from slam_prior.io.images import write_rgb
@@ -154,6 +154,20 @@ def test_the_prior_runs_only_on_keyframes_and_the_result_is_the_same(tmp_path):
     assert b.keyframe_priors.indices == set(b.result.keyframe_indices.tolist())  # what the map fuses
     a.keyframe_priors.close()
     b.keyframe_priors.close()
+
+
+def test_a_frame_made_a_keyframe_after_its_own_step_keeps_its_prior():
+    # the speeding-up drive of test_slam_system.py: frames become keyframes when the frame after them fails; the
+    # prior asked for on demand then runs for them one step late, and the map still has every keyframe's prior
+    seq = frames(Street(0), speeding_up(), camera=SMALL)
+    config = SlamConfig(height=96, keyframe_flow=1e9, keyframe_matched=0.25, min_explained=0.99)
+    prior = CountingPrior()
+    summary = run_slam(seq, prior, config, progress=False, prior_frames="keyframes")
+    keyframes = summary.result.keyframe_indices.tolist()
+    assert summary.result.stats["promoted"] >= 1
+    assert sorted(prior.frames) == keyframes and summary.prior_frames == len(keyframes)
+    assert summary.keyframe_priors.indices == set(keyframes)
+    summary.keyframe_priors.close()
 
 
 def test_an_on_demand_prediction_is_not_tracking_time():

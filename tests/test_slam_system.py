@@ -4,7 +4,7 @@ import logging
 
 import numpy as np
 import pytest
-from slam_scene import CAMERA, ExactMatches, Street, drive, frames, pose
+from slam_scene import CAMERA, ExactMatches, Street, drive, frames, pose, speeding_up
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.priors import ground_truth_prior
@@ -138,6 +138,31 @@ def test_a_glitched_frame_is_skipped_without_losing_tracking(street):
     est = result.trajectory.relative_to_first().poses
     # the skipped frame's pose is halfway between its keyframes' (interpolated, not refined on noise)
     assert np.linalg.norm(est[7, :3, 3] - 0.5 * (est[6, :3, 3] + est[8, :3, 3])) < 1e-3
+
+
+# keyframes by the matched share only, and no guess confirmed: a frame whose match to the last keyframe weakens fails
+WEAKENING = {"height": 96, "keyframe_flow": 1e9, "keyframe_matched": 0.25, "min_explained": 0.99}
+
+
+@pytest.mark.parametrize("promote", [True, False])
+def test_a_weakened_match_makes_the_frame_before_a_keyframe(street, promote):
+    """Five frames at 6 m/s, then 24 m/s: frames two apart match ~11 % of the pixels, with fits that explain most of
+    them. Such a frame's failed match makes the frame before (which held) a keyframe, and the frame is matched
+    against it (measured: 3 frames made keyframes, nothing lost, 0.11 m off at most). Without it the retry from
+    the keyframe's own pose takes the far street's matches at no motion, and tracking is lost (measured: once,
+    19.7 m off): the demo drive's failure under one noise seed (eval/results/robustness_zen5.md)."""
+    seq = frames(street, speeding_up(), camera=SMALL)
+    config = SlamConfig(**WEAKENING, promote_explained=0.75 if promote else 2.0)
+    result = _run(seq, config=config)
+    est, gt = result.trajectory.relative_to_first().poses, _relative_gt(seq)
+    error = np.linalg.norm(est[:, :3, 3] - gt[:, :3, 3], axis=1).max()
+    if promote:
+        assert result.stats["promoted"] >= 1
+        assert result.stats["tracking_lost"] == 0 and result.stats["unmatched_frames"] == 0
+        assert error < 0.3
+    else:
+        assert result.stats["promoted"] == 0
+        assert result.stats["tracking_lost"] >= 1 or error > 2.0
 
 
 @pytest.mark.parametrize("relocalise", [4, 0])

@@ -63,6 +63,8 @@ class SlamConfig:
     lost_after: int = 3  # consecutive unmatched frames (none of the recent keyframes matched) that start a new
     # segment; fewer are skipped (a blurred or glitched frame) and take their pose from the filler
     relocalise_keyframes: int = 4  # recent keyframes of the segment an unmatched frame is tried against
+    promote_explained: float = 0.75  # share of a failed match its fit explains from which the frame before becomes
+    # a keyframe (the match weakened: 0.84 on the demo drive at 12 % matched; a 12 m jump back: 0.67 at 6 %)
     prior_alpha: float = 0.5  # weight of the prior's log residual (log d − log d_prior)²
     prior_confidence: bool = True  # scale the prior weight by the prediction's confidence when present
     camera_height: float | None = None  # m, the optical centre above the road it drives on: road planes then
@@ -198,6 +200,17 @@ def _camera_to_world(poses_cw: torch.Tensor) -> np.ndarray:
     return lie.matrix(lie.inverse(poses_cw)).numpy().astype(np.float64)
 
 
+@dataclass
+class _TrackedFrame:
+    """A frame tracked against the last keyframe without becoming one: what making it a keyframe later needs."""
+
+    frame: Frame
+    rgb: np.ndarray  # working resolution
+    features: object
+    pose: torch.Tensor  # (7,) world-to-camera, its motion-only fit
+    prediction: object  # its depth prior (a DepthPrediction, a callable made on demand, or None)
+
+
 class SlamSystem:
     """DROID-style dense SLAM with an optional metric depth prior, on the CPU."""
 
@@ -213,11 +226,13 @@ class SlamSystem:
         self.segment = 0
         self._start_seed: np.ndarray | None = None  # matches of the frame before, while a segment starts
         self._unmatched = 0  # consecutive unmatched frames
+        self._previous: _TrackedFrame | None = None  # the frame before, tracked against the last keyframe
+        self._promoted: list[int] = []  # frame indices made keyframes after their own track() (`take_promoted`)
         self._no_velocity: set[int] = set()  # keyframes placed by relocalisation
         self._prior_wait = [0.0, 0.0]  # wall and CPU seconds of on-demand predictions in this track()
         self._new_road: list[tuple[int, np.ndarray]] = []  # (frame index, road pixels) not yet taken
         self.stats = {"frames": 0, "keyframes": 0, "textureless": 0, "tracking_lost": 0,
-                      "unmatched_frames": 0, "relocalised": 0, "waited_for_parallax": 0,
+                      "unmatched_frames": 0, "relocalised": 0, "promoted": 0, "waited_for_parallax": 0,
                       "started_without_parallax": 0, "ground_planes": 0, "ground_rejected": 0,
                       "ground_seconds": 0.0, "ground_worker_seconds": 0.0, "vertical_keyframes": 0,
                       "vertical_seconds": 0.0, "loop_seconds": 0.0,
@@ -421,6 +436,7 @@ class SlamSystem:
         self.stats["track_cpu_seconds"] += time.process_time() - start_cpu - self._prior_wait[1]
 
     def _track(self, frame: Frame, prediction) -> None:
+        previous, self._previous = self._previous, None
         rgb = self._working_image(frame)
         if isinstance(prediction, DepthPrediction):  # one made on demand is checked when it is made
             self._check_size(prediction)
@@ -439,6 +455,13 @@ class SlamSystem:
             starting = self._starting(last)
             guess = self._predict(frame.timestamp)
             motion = self.motion.measure(self.buffer, last, features, guess, self._start_seed if starting else None)
+            if (not self._tracked(motion) and previous is not None and not starting
+                    and motion.explained >= self.config.promote_explained):
+                # the match weakened but still mostly fits: the frame before, which held, becomes a keyframe and
+                # this frame is matched against it, instead of a keyframe farther on from a weaker match
+                # (robustness_zen5.md)
+                last = self._promote(previous)
+                motion = self.motion.measure(self.buffer, last, features, self._predict(frame.timestamp))
             if not self._tracked(motion):
                 # a poor guess warps the image the wrong way: try again from the keyframe's own pose
                 retry = self.motion.measure(self.buffer, last, features, self.buffer.poses[last].clone())
@@ -465,15 +488,31 @@ class SlamSystem:
             else:
                 pose = None
             if pose is not None:
-                k = self._add_keyframe(frame, rgb, features, pose, prediction)
-                self.frontend.add_keyframe(k)
-                self._submit_ground(k)
-                if self.loop_closer is not None:
-                    began = time.perf_counter()
-                    self.loop_closer.check(k)
-                    self.stats["loop_seconds"] += time.perf_counter() - began
-                last, is_keyframe = k, True
+                last, is_keyframe = self._new_keyframe(frame, rgb, features, pose, prediction), True
+            elif not starting:
+                self._previous = _TrackedFrame(frame, rgb, features, motion.pose, prediction)
         self.records.append(FrameRecord(frame.index, frame.timestamp, features, last, is_keyframe))
+
+    def _new_keyframe(self, frame: Frame, rgb, features, pose: torch.Tensor, prediction) -> int:
+        """Add a tracked frame as the next keyframe: its edges and window BA, its road plane, a loop search."""
+        k = self._add_keyframe(frame, rgb, features, pose, prediction)
+        self.frontend.add_keyframe(k)
+        self._submit_ground(k)
+        if self.loop_closer is not None:
+            began = time.perf_counter()
+            self.loop_closer.check(k)
+            self.stats["loop_seconds"] += time.perf_counter() - began
+        return k
+
+    def _promote(self, previous: _TrackedFrame) -> int:
+        """Make the frame before (tracked, the last record) a keyframe; its buffer index."""
+        self.stats["promoted"] += 1
+        self._promoted.append(previous.frame.index)
+        logger.debug("frame %d becomes a keyframe: the frame after it no longer matched the last keyframe",
+                     previous.frame.index)
+        k = self._new_keyframe(previous.frame, previous.rgb, previous.features, previous.pose, previous.prediction)
+        self.records[-1] = FrameRecord(previous.frame.index, previous.frame.timestamp, previous.features, k, True)
+        return k
 
     def _road_baseline_reached(self, last: int, pose: torch.Tensor) -> bool:
         """With a camera height and a metric scale, whether a frame at `pose` lies more than
@@ -589,6 +628,12 @@ class SlamSystem:
         """For a live view: (frame index, (h, w) bool road pixels at the BA resolution) of each keyframe whose
         road plane was accepted since the last call."""
         new, self._new_road = self._new_road, []
+        return new
+
+    def take_promoted(self) -> list[int]:
+        """Frame indices of the frames tracked before the last one that became keyframes since the last call (the
+        caller then keeps their depth prior as for any keyframe)."""
+        new, self._promoted = self._promoted, []
         return new
 
     def live_pose(self) -> tuple[np.ndarray, bool]:
