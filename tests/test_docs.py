@@ -65,9 +65,9 @@ def test_readme_expectations_are_the_numbers_of_their_result_pages():
 
 def test_a_changed_number_is_caught():
     table = readme_block("expectations")
-    changed = table.replace("t_rel 5.53 %", "t_rel 5.54 %")
+    changed = table.replace("t_rel 5.14 %", "t_rel 5.16 %")
     assert changed != table
-    assert unmatched_numbers(changed) == ["5.54 (held-out synthetic drive, 483 m)"]
+    assert unmatched_numbers(changed) == ["5.16 (held-out synthetic drive, 483 m)"]
     assert found_in("0.094", ["0.0937"]) and not found_in("0.0937", ["0.094"])
 
 
