@@ -10,7 +10,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 
 import cv2
 import numpy as np
@@ -511,7 +511,7 @@ class SlamSystem:
         logger.debug("frame %d becomes a keyframe: the frame after it no longer matched the last keyframe",
                      previous.frame.index)
         k = self._new_keyframe(previous.frame, previous.rgb, previous.features, previous.pose, previous.prediction)
-        self.records[-1] = FrameRecord(previous.frame.index, previous.frame.timestamp, previous.features, k, True)
+        self.records[-1] = replace(self.records[-1], anchor=k, is_keyframe=True)
         return k
 
     def _road_baseline_reached(self, last: int, pose: torch.Tensor) -> bool:
