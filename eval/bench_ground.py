@@ -5,7 +5,8 @@ runs/ when missing) with `none`, `tiny-synth` and `noisy-gt`, each with and with
 (its synthetic.json). Reported: ATE with no alignment of any kind (against the path length; Sim3-aligned for the
 monocular runs without a height), KITTI t_rel on the drives, the scale a Sim3 fit would apply, the keyframes
 with an accepted road plane, the camera height the BA ends with, and the time the road planes take against the
-tracking. `--flow-strides 2 1` also runs the BA's flow at the working resolution.
+tracking. `--flow-strides 2 1` also runs the BA's flow at the working resolution; `--prior-seeds 0 1 2 3 4` runs
+`noisy-gt` on the drives under each seed of its noise (its per-frame scale, smooth error, holes and outliers).
 
     .venv/bin/python eval/bench_ground.py --results eval/results/camera_height.md [--drives]
 """
@@ -86,23 +87,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--priors", nargs="+", default=list(DRIVE_PRIORS), choices=DRIVE_PRIORS,
                         help="the drives' priors")
     parser.add_argument("--prior-alpha", type=float, help="weight of the depth-prior residual (default: SlamConfig's)")
+    parser.add_argument("--prior-seeds", nargs="+", type=int, default=[0], help="seeds of the noisy-gt prior")
     args = parser.parse_args(argv)
     text = markdown_header("Metric scale from the camera height", script_command("eval/bench_ground.py", argv))
     text += ("ATE in metres with no alignment for the metric runs (a camera height or a depth prior; Sim3 for the "
              "monocular ones without a height); Sim3 scale: the factor a Sim3 fit onto the ground truth applies "
              "(1 = metric). Ground s: the plane fits' own seconds (on a worker beside the tracking); in line: "
              "the seconds the tracking spent on them (inputs, results and any wait), part of tracking s.\n\n"
-             "| sequence | prior | path m | camera height | BA flow stride | ATE m | ATE / path | t_rel % | Sim3 "
-             "scale | keyframes with ground | BA camera height m | ground s | in line s | tracking s |\n"
-             "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")
-    cases = [(f"KITTI {s} head", REAL / s, {"kind": "kitti", "camera": 0}, "none") for s in args.sequences]
+             "| sequence | prior | seed | path m | camera height | BA flow stride | ATE m | ATE / path | t_rel % | "
+             "Sim3 scale | keyframes with ground | BA camera height m | ground s | in line s | tracking s |\n"
+             "| --- | --- | ---: | ---: | --- |" + " ---: |" * 10 + "\n")
+    cases = [(f"KITTI {s} head", REAL / s, {"kind": "kitti", "camera": 0}, "none", 0) for s in args.sequences]
     if args.drives:
         if not HELD_OUT.is_dir():
             subprocess.run([sys.executable, "-m", "slam_prior.cli", "synth", *HELD_OUT_SYNTH, "--out",
                             str(HELD_OUT.parent.parent)], check=True)
-        cases += [(name, folder, {"kind": "kitti"}, prior) for name, folder in
-                  (("demo drive", DEMO), ("held-out drive", HELD_OUT)) for prior in args.priors]
-    for name, folder, loader, prior in cases:
+        cases += [(name, folder, {"kind": "kitti"}, prior, seed) for name, folder in
+                  (("demo drive", DEMO), ("held-out drive", HELD_OUT)) for prior in args.priors
+                  for seed in (args.prior_seeds if prior == "noisy-gt" else [0])]
+    for name, folder, loader, prior, seed in cases:
         if not folder.is_dir():
             print(f"{folder} not found: skipped", file=sys.stderr)
             continue
@@ -112,8 +115,9 @@ def main(argv: list[str] | None = None) -> int:
             for height in (None, known):
                 weight = {} if args.prior_alpha is None else {"prior_alpha": args.prior_alpha}
                 config = SlamConfig(camera_height=height, flow_stride=stride, **weight)
-                run = run_pipeline(frames, PipelineOptions(prior=prior, slam=config, map=False, progress=False),
-                                   args.out / f"{name.replace(' ', '_')}_{prior}_{height}_{stride}")
+                run = run_pipeline(frames, PipelineOptions(prior=prior, slam=config, map=False, progress=False,
+                                                           seed=seed),
+                                   args.out / f"{name.replace(' ', '_')}_{prior}_{seed}_{height}_{stride}")
                 summary, metrics = run.summary, run.metrics
                 length = path_length(summary.ground_truth)
                 scale = align(summary.ground_truth, summary.trajectory, "sim3")[1].scale
@@ -125,9 +129,9 @@ def main(argv: list[str] | None = None) -> int:
                 ba_height = f"{ground['median_height']:.3f}" if ground.get("median_height") else "-"
                 t_rel = metrics["trajectory"]["t_rel"]
                 aligned = " (Sim3 ATE)" if metrics["trajectory"]["align"] == "sim3" else ""
-                line = (f"| {name} | {prior} | {length:.1f} | {height or 'none'}{aligned} | {stride} | {ate:.3f} | "
-                        f"{100 * ate / length:.2f} % | {'-' if t_rel is None else f'{t_rel:.2f}'} | {scale:.4g} | "
-                        f"{with_ground} | {ba_height} | {stats['ground_worker_seconds']:.2f} | "
+                line = (f"| {name} | {prior} | {seed} | {length:.1f} | {height or 'none'}{aligned} | {stride} | "
+                        f"{ate:.3f} | {100 * ate / length:.2f} % | {'-' if t_rel is None else f'{t_rel:.2f}'} | "
+                        f"{scale:.4g} | {with_ground} | {ba_height} | {stats['ground_worker_seconds']:.2f} | "
                         f"{stats['ground_seconds']:.2f} | "
                         f"{stats['track_seconds']:.1f} |")
                 print(line, flush=True)

@@ -15,7 +15,9 @@ each run as `slam-prior run` runs it, under
 Per case the median and the spread (max − min) of ATE (m; Sim3-aligned monocular, unaligned with a metric
 prior, as the pipeline scores them) and, on the drive, of KITTI t_rel (%), against the targets of issue 28
 (ATE spread ≤ 25 % of the median on the real sequences, t_rel spread ≤ 0.5 percentage points on the drive).
-Each run is a subprocess of this script (its own threads and environment).
+Each run is a subprocess of this script (its own threads and environment). `--slam NAME=VALUE` changes a
+SlamConfig setting in every run (VALUE a Python literal, NAME dotted into nested options), e.g.
+`--slam global_ba.iterations=(8,8) flow_preset='fast'`.
 
     .venv/bin/python eval/bench_robustness.py --results eval/results/robustness.md [--cases tum-none ...]
 """
@@ -23,6 +25,7 @@ Each run is a subprocess of this script (its own threads and environment).
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import statistics
@@ -114,8 +117,26 @@ def perturbations(prior: str) -> list[str]:
     return names
 
 
-def run_one(case: str, perturbation: str, out: Path) -> dict:
-    """One run in this process (threads and precision as the perturbation says); the scores as a dict."""
+def with_settings(config, settings: Sequence[str]):
+    """`config` (a settings dataclass) with each NAME=VALUE of `settings` applied; NAME may be dotted
+    (`frontend.window=8`)."""
+    for item in settings:
+        name, _, text = item.partition("=")
+        config = _with(config, name.split("."), ast.literal_eval(text))
+    return config
+
+
+def _with(options, names: list[str], value):
+    if not hasattr(options, names[0]):
+        raise SystemExit(f"--slam: {type(options).__name__} has no setting {names[0]!r}")
+    if len(names) > 1:
+        value = _with(getattr(options, names[0]), names[1:], value)
+    return replace(options, **{names[0]: value})
+
+
+def run_one(case: str, perturbation: str, out: Path, settings: Sequence[str] = ()) -> dict:
+    """One run in this process (threads and precision as the perturbation says, the SlamConfig changed by
+    `settings`); the scores as a dict."""
     import torch
 
     from slam_prior.datasets import open_dataset
@@ -134,7 +155,8 @@ def run_one(case: str, perturbation: str, out: Path) -> dict:
     elif perturbation == "jpeg 95":
         frames = PerturbedFrames(frames, "jpeg")
     run = PipelineOptions(prior=prior, map=False, progress=False, rolling_shutter=readout,
-                          precision="fp32" if perturbation == "fp32" else "auto", slam=SlamConfig(camera_height=height))
+                          precision="fp32" if perturbation == "fp32" else "auto",
+                          slam=with_settings(SlamConfig(camera_height=height), settings))
     result = run_pipeline(frames, run, out)
     t = result.metrics["trajectory"]
     stats = result.summary.result.stats
@@ -142,11 +164,11 @@ def run_one(case: str, perturbation: str, out: Path) -> dict:
             "lost": stats["tracking_lost"]}
 
 
-def run_subprocess(case: str, perturbation: str, out: Path) -> dict:
+def run_subprocess(case: str, perturbation: str, out: Path, settings: Sequence[str]) -> dict:
     env = dict(os.environ, OMP_NUM_THREADS="1" if perturbation == "1 thread" else "2")
     if perturbation == "avx2 kernels":
         env.update(AVX2_ENVIRONMENT)
-    command = [sys.executable, __file__, "--one", case, perturbation, "--out", str(out)]
+    command = [sys.executable, __file__, "--one", case, perturbation, "--out", str(out), "--slam", *settings]
     done = subprocess.run(command, env=env, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"{case} / {perturbation} failed:\n{done.stderr[-2000:]}")
@@ -179,10 +201,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
     parser.add_argument("--out", type=Path, default=Path("runs/bench_robustness"))
     parser.add_argument("--results", type=Path, default=Path("eval/results/robustness.md"))
+    parser.add_argument("--slam", nargs="*", default=[], metavar="NAME=VALUE",
+                        help="SlamConfig settings changed in every run, e.g. global_ba.iterations=(8,8)")
     parser.add_argument("--one", nargs=2, metavar=("CASE", "PERTURBATION"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    from slam_prior.slam import SlamConfig
+
+    with_settings(SlamConfig(), args.slam)  # a wrong name stops here, before any run
     if args.one:
-        print(json.dumps(run_one(*args.one, args.out)))
+        print(json.dumps(run_one(*args.one, args.out, args.slam)))
         return 0
     if any(CASES[c][0].is_relative_to(REAL) for c in args.cases) and not REAL.is_dir():
         print(f"no real data at {REAL}; set SLAM_PRIOR_SHARED or pick --cases demo-*", file=sys.stderr)
@@ -196,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     for case in args.cases:
         rows = []
         for perturbation in perturbations(CASES[case][2]):
-            row = run_subprocess(case, perturbation, args.out / case / perturbation.replace(" ", "_"))
+            row = run_subprocess(case, perturbation, args.out / case / perturbation.replace(" ", "_"), args.slam)
             rows.append(row)
             t_rel = "–" if row["t_rel"] is None else f"{row['t_rel']:.2f}"
             line = f"| {case} | {perturbation} | {row['ate']:.4f} | {t_rel} | {row['keyframes']} | {row['lost']} |"

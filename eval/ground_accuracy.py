@@ -6,7 +6,9 @@ recorded camera height), the plane that `GroundTracker.fit` finds at the working
 relative pose, its height against the true camera height, with and without the photometric refinement. The
 flow is seeded by the true road plane put `offset` too far below the camera (as a BA whose scale is off seeds
 it): a fit that follows its seed leaves the BA's scale error where it is. A real KITTI sequence (no synthetic.json,
-no ground-truth depth) is compared with `--camera-height` and seeded by a level road at that height.
+no ground-truth depth) is compared with `--camera-height` and seeded by a level road at that height. `--ahead 0 4 8`
+adds, per pair, the height of the camera N frames on above the pair's plane (true poses): the road the plane was
+fitted to lies ahead of the pair, so on a road whose slope changes it is the road a later camera stands on.
 
     python eval/ground_accuracy.py runs/demo/data/sequences/00 runs/heldout_400_5/sequences/00 \
         --results eval/results/ground_accuracy.md
@@ -42,10 +44,12 @@ def true_road_plane(frame, camera) -> tuple[np.ndarray, float]:
 
 
 def pair_heights(frames, spacing: int, options: GroundOptions, true_height: float, step: int,
-                 offset: float, first: int = 0, last: int | None = None, synthetic: bool = True) -> list:
-    """Relative height errors h / h_true − 1 (NaN: no plane) of the pairs (i, i + spacing), i = first,
-    first + step, … up to `last` inclusive (None: the end); the flow seeded by the true road plane of a
-    `synthetic` drive's ground truth, else by a level road at `true_height`."""
+                 offset: float, first: int = 0, last: int | None = None, synthetic: bool = True,
+                 ahead: tuple[int, ...] = ()) -> list[list[float]]:
+    """Per pair (i, i + spacing), i = first, first + step, … up to `last` inclusive (None: the end): the relative
+    height error h / h_true − 1 of its plane, then for each N of `ahead` the error of camera i + N's height above
+    that plane (NaN: no plane, or no such frame); the flow seeded by the true road plane of a `synthetic` drive's
+    ground truth, else by a level road at `true_height`."""
     config = SlamConfig(camera_height=true_height)
     camera = working_camera(frames[0].intrinsics, config)
     ba_camera = camera.resize(camera.width // config.ba_stride, camera.height // config.ba_stride)
@@ -64,7 +68,14 @@ def pair_heights(frames, spacing: int, options: GroundOptions, true_height: floa
         seed_ab = plane_seed(seed_plane, R, t, ba_camera, nan_seed)
         seed_ba = plane_seed(plane_in_other_frame(seed_plane, R, t), R.T, -R.T @ t, ba_camera, nan_seed)
         plane = tracker.fit(tracker.features[i], tracker.features[i + spacing], R, t, seed_ab, seed_ba, None)
-        errors.append(np.nan if plane is None else plane.height / true_height - 1)
+        row = [np.nan if plane is None else plane.height / true_height - 1]
+        for n in ahead:
+            if plane is None or i + n >= len(frames):
+                row.append(np.nan)
+                continue
+            centre = (np.linalg.inv(a.gt_pose) @ frames[i + n].gt_pose)[:3, 3]  # camera i + n in camera i
+            row.append((plane.height - plane.normal @ centre) / true_height - 1)
+        errors.append(row)
         tracker.features.clear()
     return errors
 
@@ -82,13 +93,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", nargs="+", default=[":"], metavar="FIRST:LAST",
                         help="ranges of the pairs' first frames, both ends included, one table row each "
                              "(default: all)")
+    parser.add_argument("--ahead", nargs="*", type=int, default=[], metavar="N",
+                        help="also the height of the camera N frames on above each pair's plane")
     parser.add_argument("--results", type=Path)
     args = parser.parse_args(argv)
     text = markdown_header("Road planes against the truth (true relative poses)",
                            script_command("eval/ground_accuracy.py", argv))
+    later = "".join(f" camera +{n}: median / p10 / p90 |" for n in args.ahead)
     text += ("| drive | frames | spacing (frames) | baseline m | seed h / h_true − 1 | photometric | pairs | "
-             "with a plane | median h / h_true − 1 | p10 | p90 |\n"
-             "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |\n")
+             f"with a plane | median h / h_true − 1 | p10 | p90 |{later}\n"
+             "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |" + " ---: |" * len(args.ahead)
+             + "\n")
     changed = {}
     for item in args.option:
         name, value = item.split("=")
@@ -108,11 +123,17 @@ def main(argv: list[str] | None = None) -> int:
             baseline = np.median(steps[first : None if last is None else last + 1 : args.step])
             for offset, photometric in [(o, p) for o in args.offsets for p in (False, True)]:
                 options = GroundOptions(**{**changed, "photometric": photometric})
-                e = np.array(pair_heights(frames, spacing, options, height, args.step, offset, first, last,
-                                          synthetic))
+                rows = np.array(pair_heights(frames, spacing, options, height, args.step, offset, first, last,
+                                             synthetic, tuple(args.ahead))).reshape(-1, 1 + len(args.ahead))
+                e = rows[:, 0]
                 ok = e[np.isfinite(e)]
                 stats = [f"{100 * v:+.1f} %" for v in (np.median(ok), *np.percentile(ok, [10, 90]))] if len(ok) \
                     else ["-"] * 3
+                for column in rows[:, 1:].T:
+                    kept = column[np.isfinite(column)]
+                    stats.append(" / ".join(f"{100 * v:+.1f} %" for v in (np.median(kept),
+                                                                          *np.percentile(kept, [10, 90])))
+                                 if len(kept) else "-")
                 span = "all" if (first, last) == (0, None) else f"{first}–{'' if last is None else last}"
                 line = (f"| {folder} | {span} | {spacing} | {baseline:.2f} | {100 * offset:+.0f} % | "
                         f"{'yes' if photometric else 'no'}"

@@ -178,3 +178,15 @@ def test_robustness_perturbations_are_small_deterministic_and_keep_the_sequence(
     assert not np.array_equal(noisy[1].rgb, robustness.PerturbedFrames(base, "noise", seed=4)[1].rgb)
     assert jpeg[0].rgb.shape == base[0].rgb.shape and jpeg[0].index == 0 and jpeg[0].intrinsics == camera
     assert 0 < np.abs(jpeg[0].rgb.astype(int) - base[0].rgb).mean() < 3  # quality 95: a grey level or so
+
+
+def test_robustness_settings_change_nested_options_and_refuse_unknown_names():
+    robustness = load_script("bench_robustness")
+    from slam_prior.slam import SlamConfig
+
+    config = robustness.with_settings(SlamConfig(), ["global_ba.iterations=(8, 8)", "flow_preset='fast'",
+                                                     "keyframe_flow=2.0"])
+    assert config.global_ba.iterations == (8, 8) and config.flow_preset == "fast" and config.keyframe_flow == 2.0
+    assert config.frontend == SlamConfig().frontend and SlamConfig().global_ba.iterations == (3, 3)
+    with pytest.raises(SystemExit, match="BackendOptions has no setting 'iteration'"):
+        robustness.with_settings(SlamConfig(), ["global_ba.iteration=(8, 8)"])
