@@ -44,7 +44,7 @@ from slam_prior.progress import Progress
 from slam_prior.reused_prior import PredictionStore, RecordingPrior, ReusingPrior
 from slam_prior.slam import SlamConfig, SlamResult, SlamSystem
 from slam_prior.threads import TRACKING_THREADS, on_threads, torch_threads
-from slam_prior.types import Frame, Trajectory
+from slam_prior.types import DepthPrediction, Frame, Trajectory
 from slam_prior.viz import NullVisualizer, Visualizer, make_visualizer
 
 logger = logging.getLogger(__name__)
@@ -155,6 +155,14 @@ def run_slam(
         predict = on_threads(predict, network_threads)
     tracking_threads = TRACKING_THREADS if on_demand else network_threads
     stream = frames_with_predictions(frames, predict, prefetch, batch, on_demand)
+
+    def keep_prior(frame: Frame, prediction: DepthPrediction, T_wc: np.ndarray) -> None:
+        """A keyframe's prior, kept for the map; the live map grows by its depth at its tracked pose."""
+        nonlocal keyframe_priors
+        keyframe_priors = keyframe_priors or KeyframePriors(system.camera.size)
+        keyframe_priors.put(frame.index, prediction)
+        viz.log_keyframe_depth(frame.index, prediction.depth, frame.rgb, frame.intrinsics, T_wc)
+
     with (closing(stream),  # closing stops the worker
           torch_threads(tracking_threads),
           Progress(total=len(frames), unit="frame", desc="slam", enabled=progress) as bar):
@@ -163,15 +171,14 @@ def run_slam(
             for n, (frame, given, waited) in enumerate(stream):
                 prior_seconds += waited
                 system.track(frame, given)
-                for _ in system.take_promoted():  # the frame before became a keyframe: keep its prior too
+                for _, promoted_pose in system.take_promoted():  # the frame before became a keyframe
                     before, before_prediction = previous
-                    if isinstance(before_prediction, PendingPrediction):
+                    if isinstance(before_prediction, PendingPrediction):  # asked for one step late: counted now
                         prior_seconds += before_prediction.seconds
                         before_prediction = before_prediction() if before_prediction.made else None
                         predicted += before_prediction is not None
                     if before_prediction is not None:
-                        keyframe_priors = keyframe_priors or KeyframePriors(system.camera.size)
-                        keyframe_priors.put(before.index, before_prediction)
+                        keep_prior(before, before_prediction, promoted_pose)
                 previous = (frame, given)
                 prediction = given
                 if isinstance(prediction, PendingPrediction):
@@ -182,10 +189,7 @@ def run_slam(
                 gt_poses.append(frame.gt_pose)
                 pose, is_keyframe = system.live_pose()
                 if is_keyframe and prediction is not None:
-                    keyframe_priors = keyframe_priors or KeyframePriors(system.camera.size)
-                    keyframe_priors.put(frame.index, prediction)
-                    # the live map grows by each keyframe's prior depth at its tracked pose
-                    viz.log_keyframe_depth(frame.index, prediction.depth, frame.rgb, frame.intrinsics, pose)
+                    keep_prior(frame, prediction, pose)
                 viz.log_frame(frame, prediction)
                 viz.log_pose(frame, pose, is_keyframe)
                 for index, road in system.take_new_road():

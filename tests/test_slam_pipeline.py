@@ -159,15 +159,30 @@ def test_the_prior_runs_only_on_keyframes_and_the_result_is_the_same(tmp_path):
 def test_a_frame_made_a_keyframe_after_its_own_step_keeps_its_prior():
     # the speeding-up drive of test_slam_system.py: frames become keyframes when the frame after them fails; the
     # prior asked for on demand then runs for them one step late, and the map still has every keyframe's prior
+    # (and the live view shows its depth at its pose, as for any keyframe)
+    from slam_prior.viz import NullVisualizer
+
+    class KeyframeSpy(NullVisualizer):
+        def __init__(self):
+            self.poses = {}
+
+        def log_keyframe_depth(self, index, depth, rgb, intrinsics, T_wc):
+            assert index not in self.poses
+            self.poses[index] = T_wc
+
     seq = frames(Street(0), speeding_up(), camera=SMALL)
     config = SlamConfig(height=96, keyframe_flow=1e9, keyframe_matched=0.25, min_explained=0.99)
-    prior = CountingPrior()
-    summary = run_slam(seq, prior, config, progress=False, prior_frames="keyframes")
+    prior, spy = CountingPrior(), KeyframeSpy()
+    summary = run_slam(seq, prior, config, progress=False, prior_frames="keyframes", visualizer=spy)
     keyframes = summary.result.keyframe_indices.tolist()
     assert summary.result.stats["promoted"] >= 1
     assert sorted(prior.frames) == keyframes and summary.prior_frames == len(keyframes)
     assert summary.keyframe_priors.indices == set(keyframes)
     summary.keyframe_priors.close()
+    assert sorted(spy.poses) == keyframes
+    final = summary.result.trajectory.poses  # T_wc of every frame after the global BA
+    for index, T_wc in spy.poses.items():
+        assert np.linalg.norm(T_wc[:3, 3] - final[index, :3, 3]) < 0.2  # the live pose, not another keyframe's
 
 
 def test_an_on_demand_prediction_is_not_tracking_time():

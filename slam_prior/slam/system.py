@@ -227,7 +227,8 @@ class SlamSystem:
         self._start_seed: np.ndarray | None = None  # matches of the frame before, while a segment starts
         self._unmatched = 0  # consecutive unmatched frames
         self._previous: _TrackedFrame | None = None  # the frame before, tracked against the last keyframe
-        self._promoted: list[int] = []  # frame indices made keyframes after their own track() (`take_promoted`)
+        self._promoted: list[tuple[int, int]] = []  # (frame index, buffer index) of the frames made keyframes after
+        # their own track() (`take_promoted`)
         self._no_velocity: set[int] = set()  # keyframes placed by relocalisation
         self._prior_wait = [0.0, 0.0]  # wall and CPU seconds of on-demand predictions in this track()
         self._new_road: list[tuple[int, np.ndarray]] = []  # (frame index, road pixels) not yet taken
@@ -507,10 +508,10 @@ class SlamSystem:
     def _promote(self, previous: _TrackedFrame) -> int:
         """Make the frame before (tracked, the last record) a keyframe; its buffer index."""
         self.stats["promoted"] += 1
-        self._promoted.append(previous.frame.index)
         logger.debug("frame %d becomes a keyframe: the frame after it no longer matched the last keyframe",
                      previous.frame.index)
         k = self._new_keyframe(previous.frame, previous.rgb, previous.features, previous.pose, previous.prediction)
+        self._promoted.append((previous.frame.index, k))
         self.records[-1] = replace(self.records[-1], anchor=k, is_keyframe=True)
         return k
 
@@ -630,11 +631,11 @@ class SlamSystem:
         new, self._new_road = self._new_road, []
         return new
 
-    def take_promoted(self) -> list[int]:
-        """Frame indices of the frames tracked before the last one that became keyframes since the last call (the
-        caller then keeps their depth prior as for any keyframe)."""
+    def take_promoted(self) -> list[tuple[int, np.ndarray]]:
+        """(frame index, T_wc now) of the frames tracked before the last one that became keyframes since the last
+        call (the caller then keeps their depth prior as for any keyframe)."""
         new, self._promoted = self._promoted, []
-        return new
+        return [(index, _camera_to_world(self.buffer.poses[k : k + 1])[0]) for index, k in new]
 
     def live_pose(self) -> tuple[np.ndarray, bool]:
         """For a live view: T_wc of the keyframe the last tracked frame is anchored to (its final pose
