@@ -190,3 +190,30 @@ def test_robustness_settings_change_nested_options_and_refuse_unknown_names():
     assert config.frontend == SlamConfig().frontend and SlamConfig().global_ba.iterations == (3, 3)
     with pytest.raises(SystemExit, match="BackendOptions has no setting 'iteration'"):
         robustness.with_settings(SlamConfig(), ["global_ba.iteration=(8, 8)"])
+
+
+def test_the_kitti_camera_height_from_lidar_is_the_one_kitti_states(shared_dir, tmp_path):
+    lidar = load_script("kitti_camera_height")
+    from slam_prior.datasets.kitti_odometry import KITTI_CAMERA_HEIGHT
+
+    results = tmp_path / "heights.md"
+    assert lidar.main(["--real-root", str(shared_dir / "data" / "real"), "--results", str(results)]) == 0
+    rows = [line.split("|") for line in results.read_text().splitlines() if line.startswith("| 0000000")]
+    heights = [float(row[4]) for row in rows]
+    assert len(heights) == 3 and all(abs(h / KITTI_CAMERA_HEIGHT - 1) < 0.02 for h in heights)
+
+
+def test_a_plane_fit_recovers_a_tilted_plane_and_refuses_a_wall():
+    lidar = load_script("kitti_camera_height")
+    rng = np.random.default_rng(1)
+    x, z = rng.uniform(-5, 5, 2000), rng.uniform(3, 20, 2000)
+    tilt = np.radians(2.0)  # the road rises ahead: n = (0, cos, sin), n·X = 1.6
+    road = np.stack([x, (1.6 - z * np.sin(tilt)) / np.cos(tilt), z], 1) + rng.normal(0, 0.01, (2000, 3))
+    clutter = np.stack([rng.uniform(-5, 5, 500), rng.uniform(-2, 1.4, 500), rng.uniform(3, 20, 500)], 1)
+    points = np.concatenate([road, clutter])
+    inliers = lidar.road_plane(points, 0.05)
+    assert inliers[:2000].mean() > 0.95 and inliers[2000:].mean() < 0.1
+    normal, height = lidar.least_squares_plane(points[inliers])
+    assert abs(height - 1.6) < 0.01 and abs(np.degrees(np.arcsin(normal[2])) - 2.0) < 0.1
+    wall = np.stack([np.full(1000, 2.0), rng.uniform(-2, 1.5, 1000), rng.uniform(3, 20, 1000)], 1)
+    assert lidar.road_plane(wall, 0.05) is None
