@@ -69,15 +69,24 @@ def pair_heights(frames, spacing: int, options: GroundOptions, true_height: floa
         seed_ba = plane_seed(plane_in_other_frame(seed_plane, R, t), R.T, -R.T @ t, ba_camera, nan_seed)
         plane = tracker.fit(tracker.features[i], tracker.features[i + spacing], R, t, seed_ab, seed_ba, None)
         row = [np.nan if plane is None else plane.height / true_height - 1]
+        world_to_a = np.linalg.inv(a.gt_pose)
         for n in ahead:
             if plane is None or i + n >= len(frames):
                 row.append(np.nan)
                 continue
-            centre = (np.linalg.inv(a.gt_pose) @ frames[i + n].gt_pose)[:3, 3]  # camera i + n in camera i
+            centre = (world_to_a @ frames[i + n].gt_pose)[:3, 3]  # camera i + n in camera i
             row.append((plane.height - plane.normal @ centre) / true_height - 1)
         errors.append(row)
         tracker.features.clear()
     return errors
+
+
+def percentiles(errors: np.ndarray) -> list[str]:
+    """Median, p10 and p90 of the finite relative errors, as signed per cent; [] when none is finite."""
+    finite = errors[np.isfinite(errors)]
+    if not len(finite):
+        return []
+    return [f"{100 * v:+.1f} %" for v in (np.median(finite), *np.percentile(finite, [10, 90]))]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -127,13 +136,8 @@ def main(argv: list[str] | None = None) -> int:
                                              synthetic, tuple(args.ahead))).reshape(-1, 1 + len(args.ahead))
                 e = rows[:, 0]
                 ok = e[np.isfinite(e)]
-                stats = [f"{100 * v:+.1f} %" for v in (np.median(ok), *np.percentile(ok, [10, 90]))] if len(ok) \
-                    else ["-"] * 3
-                for column in rows[:, 1:].T:
-                    kept = column[np.isfinite(column)]
-                    stats.append(" / ".join(f"{100 * v:+.1f} %" for v in (np.median(kept),
-                                                                          *np.percentile(kept, [10, 90])))
-                                 if len(kept) else "-")
+                stats = percentiles(e) or ["-"] * 3
+                stats += [" / ".join(percentiles(column)) or "-" for column in rows[:, 1:].T]
                 span = "all" if (first, last) == (0, None) else f"{first}–{'' if last is None else last}"
                 line = (f"| {folder} | {span} | {spacing} | {baseline:.2f} | {100 * offset:+.0f} % | "
                         f"{'yes' if photometric else 'no'}"
