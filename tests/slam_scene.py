@@ -160,3 +160,8 @@ def speeding_up(slow: float = 6.0, fast: float = 24.0, n_slow: int = 5, n: int =
     speeds = np.array([slow] * n_slow + [fast] * (n - n_slow))
     z = np.concatenate([[0.0], np.cumsum(speeds[:-1]) / fps])
     return np.stack([pose(0.3 * np.sin(0.5 * i), zi) for i, zi in enumerate(z)])
+
+
+# SlamConfig settings for `speeding_up`: keyframes by the matched share only and no guess confirmed, so that a frame
+# whose match to the last keyframe weakens fails
+WEAKENING = {"height": 96, "keyframe_flow": 1e9, "keyframe_matched": 0.25, "min_explained": 0.99}

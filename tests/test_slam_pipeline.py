@@ -2,7 +2,7 @@
 
 import numpy as np
 import yaml
-from slam_scene import CAMERA, Street, drive, frames, speeding_up
+from slam_scene import CAMERA, WEAKENING, Street, drive, frames, speeding_up
 
 from slam_prior.cli import main
 from slam_prior.io.images import write_rgb
@@ -171,7 +171,7 @@ def test_a_frame_made_a_keyframe_after_its_own_step_keeps_its_prior():
             self.poses[index] = T_wc
 
     seq = frames(Street(0), speeding_up(), camera=SMALL)
-    config = SlamConfig(height=96, keyframe_flow=1e9, keyframe_matched=0.25, min_explained=0.99)
+    config = SlamConfig(**WEAKENING)
     prior, spy = CountingPrior(), KeyframeSpy()
     summary = run_slam(seq, prior, config, progress=False, prior_frames="keyframes", visualizer=spy)
     keyframes = summary.result.keyframe_indices.tolist()

@@ -4,7 +4,7 @@ import logging
 
 import numpy as np
 import pytest
-from slam_scene import CAMERA, ExactMatches, Street, drive, frames, pose, speeding_up
+from slam_scene import CAMERA, WEAKENING, ExactMatches, Street, drive, frames, pose, speeding_up
 
 from slam_prior.errors import SlamPriorError
 from slam_prior.priors import ground_truth_prior
@@ -138,10 +138,6 @@ def test_a_glitched_frame_is_skipped_without_losing_tracking(street):
     est = result.trajectory.relative_to_first().poses
     # the skipped frame's pose is halfway between its keyframes' (interpolated, not refined on noise)
     assert np.linalg.norm(est[7, :3, 3] - 0.5 * (est[6, :3, 3] + est[8, :3, 3])) < 1e-3
-
-
-# keyframes by the matched share only, and no guess confirmed: a frame whose match to the last keyframe weakens fails
-WEAKENING = {"height": 96, "keyframe_flow": 1e9, "keyframe_matched": 0.25, "min_explained": 0.99}
 
 
 @pytest.mark.parametrize("promote", [True, False])
