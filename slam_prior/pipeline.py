@@ -516,6 +516,7 @@ def run_pipeline(frames: Sequence[Frame], options: PipelineOptions, out_dir: str
                                    written=written,
                                    gt_mesh_path=getattr(frames, "gt_mesh_path", None), plot_dir=out / "plots")
             metrics["speed"] = speed_summary(summary)
+            metrics["keyframe_parallax_px"] = summary.result.stats["keyframe_parallax"]
             if "loops" in summary.result.stats:
                 metrics["loops"] = loop_metrics(summary)
             if options.slam.vertical_lines:

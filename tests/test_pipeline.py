@@ -45,6 +45,8 @@ def test_pipeline_writes_trajectory_map_metrics_and_recording(sequence_dir, tmp_
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["trajectory"]["align"] == "none" and metrics["trajectory"]["scale"] == 1.0
     assert metrics["trajectory"]["ate_rmse"] == pytest.approx(result.metrics["trajectory"]["ate_rmse"])
+    # a drive: its keyframes' translation moves pixels by far more than the 0.5 BA px a monocular run needs
+    assert metrics["keyframe_parallax_px"] == result.summary.result.stats["keyframe_parallax"] > 0.5
     # the map (the gt prior at the working resolution, corrected to the BA depth) lies near the true surface:
     # measured accuracy 0.091 m, precision 0.90 and recall 0.52 of the seen surface within 2 voxels (0.25 m);
     # the BA depth alone gave 0.37 m, 0.63 and 0.33

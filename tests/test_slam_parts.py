@@ -118,6 +118,23 @@ def test_factor_graph_adds_each_edge_once_and_retires_old_ones():
     assert len(g.active) == 3 and len(g.retired) == 0
 
 
+def test_matched_pixels_of_each_keyframe_come_from_its_active_and_retired_edges():
+    b, src = _buffer_with_poses(4)
+    intr = torch.tensor(CAMERA.resize(80, 24).as_tuple(), dtype=torch.float64)
+    g = FactorGraph(b, src, intr)
+    g.add([(0, 1), (1, 2), (2, 1)])
+    g.active.weight[:] = 0.0
+    g.active.weight[0, 3, 4] = 1.0  # edge 0 -> 1 matches pixel (3, 4) of keyframe 0
+    g.active.weight[1, 5, 6] = 1.0  # 1 -> 2: (5, 6) of keyframe 1
+    g.active.weight[2, 7, 8] = 1.0  # 2 -> 1: (7, 8) of keyframe 2, but one axis too weak
+    g.active.weight[2, 7, 8, 1] = 0.01
+    g.retire(before=1)  # 0 -> 1 retired
+    matched = g.matched(4, threshold=0.05)
+    assert matched.shape == (4, 24, 80)
+    assert [tuple(np.argwhere(m).ravel()) for m in matched] == [(3, 4), (5, 6), (), ()]
+    assert g.matched(1, threshold=0.05).sum() == 1  # keyframe 0 alone: its retired edge's pixel
+
+
 def test_chunked_matching_equals_matching_all_edges_at_once():
     b, src = _buffer_with_poses(6)
     intr = torch.tensor(CAMERA.resize(80, 24).as_tuple(), dtype=torch.float64)

@@ -31,7 +31,8 @@ from slam_prior.slam.graph import FactorGraph
 from slam_prior.slam.ground import GroundOptions, GroundTracker
 from slam_prior.slam.keyframes import KeyframeBuffer
 from slam_prior.slam.loops import LoopCloser, LoopOptions
-from slam_prior.slam.motion_filter import Motion, MotionFilter, chained_seed
+from slam_prior.slam.motion_filter import MATCHED_WEIGHT, Motion, MotionFilter, chained_seed
+from slam_prior.slam.parallax import keyframe_parallax
 from slam_prior.slam.se3_library import se3_library
 from slam_prior.slam.two_view import TwoViewOptions, fit_two_view
 from slam_prior.slam.verticals import VerticalPriorOptions
@@ -671,6 +672,7 @@ class SlamSystem:
                                "constrained little of the run (no road in view: indoor, aerial or the road hidden?)",
                                self.config.camera_height, self.stats["ground"]["keyframes_with_ground"],
                                self.buffer.count)
+        self._check_parallax()
         self.stats["terminate_seconds"] = time.perf_counter() - start
         self.stats["keyframe_seconds"] = self.frontend.seconds
         self.stats["keyframe_cpu_seconds"] = self.frontend.cpu_seconds
@@ -687,6 +689,25 @@ class SlamSystem:
             segments=np.array(self.buffer.segment, dtype=np.int64),
             stats=dict(self.stats),
         )
+
+    def _check_parallax(self) -> None:
+        """Record the keyframe pairs' median translation parallax (BA px, slam/parallax.py) and warn when a
+        monocular run (no depth prior, no camera height) had too little of it to observe its translation."""
+        b = self.buffer
+        n = b.count
+        # only the pixels the flow matched: the others (sky, blank walls) keep whatever depth they started with
+        disps = np.where(self.graph.matched(n, MATCHED_WEIGHT), b.disps[:n].numpy(), 0.0)
+        parallax = keyframe_parallax(lie.matrix(b.poses[:n]).numpy(), disps, np.array(b.segment[:n]),
+                                     self.ba_camera, self.config.ba.min_disp)
+        median = float(np.median(parallax)) if len(parallax) else None
+        self.stats["keyframe_parallax"] = median
+        monocular = self.config.camera_height is None and not bool((b.prior[:n] > 0).any())
+        if monocular and median is not None and median < self.config.two_view.min_parallax:
+            logger.warning("the keyframes' translation moves their pixels by only %.2f BA px (median, the rotation "
+                           "taken out; %.2f or more observes it): the camera mostly turns or sees only far things, "
+                           "so this monocular run's translation, depths and scale are weakly determined and move "
+                           "with small changes of the input; depth (--prior, an RGB-D sensor) or --camera-height "
+                           "observes them", median, self.config.two_view.min_parallax)
 
     def _ground_summary(self) -> dict:
         """Keyframes with an accepted road plane and the camera height the BA ends with (m): per keyframe the
