@@ -168,17 +168,11 @@ class FactorGraph:
     def matched(self, count: int, threshold: float) -> np.ndarray:
         """(count, h, w) bool: the pixels of each of the first `count` keyframes that some edge from it matches
         (weight above `threshold` on both axes), active or retired."""
-        hits = None
+        hits = torch.zeros((count, *self.buffer.disps.shape[1:]))
         for edges in [self.active, *(edges for _, edges in self._retired)]:
-            keep = edges.ii < count
-            if edges.weight is None or not int(keep.sum()):
-                continue
-            good = (edges.weight[keep].min(dim=-1).values > threshold).float()
-            hits = torch.zeros((count, *good.shape[1:])) if hits is None else hits
-            hits.index_add_(0, edges.ii[keep], good)
-        if hits is None:
-            h, w = self.buffer.disps.shape[1:]
-            return np.zeros((count, h, w), bool)
+            if edges.weight is not None:
+                keep = edges.ii < count
+                hits.index_add_(0, edges.ii[keep], (edges.weight[keep].min(dim=-1).values > threshold).float())
         return (hits > 0).numpy()
 
     def edges_within(self, keep_retired_from: int) -> Edges:

@@ -27,15 +27,13 @@ def pair_parallax(T_i: np.ndarray, T_j: np.ndarray, disp_i: np.ndarray, camera: 
     turned = camera.rays()[good] @ R.T  # where the rotation alone takes each ray
     moved = turned + disp_i[good][:, None] * t  # camera j's point, divided by the point's depth in i
     front = (turned[:, 2] > 0) & (moved[:, 2] > 0)
-    turned, moved = turned[front], moved[front]
-    u_moved = camera.fx * moved[:, 0] / moved[:, 2] + camera.cx
-    v_moved = camera.fy * moved[:, 1] / moved[:, 2] + camera.cy
-    du = u_moved - (camera.fx * turned[:, 0] / turned[:, 2] + camera.cx)
-    dv = v_moved - (camera.fy * turned[:, 1] / turned[:, 2] + camera.cy)
-    seen = (u_moved >= -0.5) & (u_moved <= camera.width - 0.5) & (v_moved >= -0.5) & (v_moved <= camera.height - 0.5)
+    to, rotated_only = camera.project(moved[front])[0], camera.project(turned[front])[0]
+    seen = ((to[:, 0] >= -0.5) & (to[:, 0] <= camera.width - 0.5) & (to[:, 1] >= -0.5)
+            & (to[:, 1] <= camera.height - 0.5))
     if not seen.any():
         return None
-    return float(np.median(np.hypot(du[seen], dv[seen])))
+    shift = to[seen] - rotated_only[seen]
+    return float(np.median(np.hypot(shift[:, 0], shift[:, 1])))
 
 
 def keyframe_parallax(T_cw: np.ndarray, disps: np.ndarray, segments: np.ndarray, camera: Pinhole,
