@@ -134,9 +134,9 @@ def _with(options, names: list[str], value):
     return replace(options, **{names[0]: value})
 
 
-def run_one(case: str, perturbation: str, out: Path, settings: Sequence[str] = ()) -> dict:
-    """One run in this process (threads and precision as the perturbation says, the SlamConfig changed by
-    `settings`); the scores as a dict."""
+def run_case(case: str, perturbation: str, out: Path, settings: Sequence[str] = ()):
+    """One run of `case` in this process, as `slam-prior run` runs it (threads, precision and frames as the
+    perturbation says, the SlamConfig changed by `settings`): the pipeline's result."""
     import torch
 
     from slam_prior.datasets import open_dataset
@@ -157,7 +157,12 @@ def run_one(case: str, perturbation: str, out: Path, settings: Sequence[str] = (
     run = PipelineOptions(prior=prior, map=False, progress=False, rolling_shutter=readout,
                           precision="fp32" if perturbation == "fp32" else "auto",
                           slam=with_settings(SlamConfig(camera_height=height), settings))
-    result = run_pipeline(frames, run, out)
+    return run_pipeline(frames, run, out)
+
+
+def run_one(case: str, perturbation: str, out: Path, settings: Sequence[str] = ()) -> dict:
+    """`run_case`'s scores as a dict."""
+    result = run_case(case, perturbation, out, settings)
     t = result.metrics["trajectory"]
     stats = result.summary.result.stats
     return {"ate": t["ate_rmse"], "t_rel": t["t_rel"], "keyframes": stats["keyframes"],

@@ -13,35 +13,24 @@ eval/bench_robustness.py (`noise S`, `jpeg 95`).
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from slam_prior.datasets import open_dataset
 from slam_prior.evaluation.report import markdown_header, script_command
 from slam_prior.geometry.resample import mean_inverse_depth
 from slam_prior.io.atomic import atomic_write_text
-from slam_prior.pipeline import PipelineOptions, run_pipeline
 from slam_prior.slam import SlamConfig
 from slam_prior.slam.parallax import keyframe_parallax
-from slam_prior.synthetic.kitti_writer import synthetic_camera_height
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_robustness import CASES, SYNTHETIC, PerturbedFrames  # noqa: E402
+from bench_robustness import CASES, run_case  # noqa: E402
 
-
-def perturbed(frames, perturbation: str):
-    if perturbation == "reference":
-        return frames
-    if perturbation == "jpeg 95":
-        return PerturbedFrames(frames, "jpeg")
-    kind, seed = perturbation.split()
-    if kind != "noise":
-        raise SystemExit(f"perturbation {perturbation!r}: use reference, 'noise S' or 'jpeg 95'")
-    return PerturbedFrames(frames, "noise", int(seed))
+PERTURBATIONS = re.compile(r"reference|noise \d+|jpeg 95")  # those that need no environment of their own
 
 
 def true_parallax(frames, keyframes: np.ndarray, ba_camera, min_disp: float) -> np.ndarray | None:
@@ -58,17 +47,12 @@ def true_parallax(frames, keyframes: np.ndarray, ba_camera, min_disp: float) -> 
 
 
 def measure(case: str, perturbation: str, out: Path) -> dict:
-    folder, options, prior, _, height = CASES[case]
-    if height == SYNTHETIC:
-        height = synthetic_camera_height(folder)
-    frames = open_dataset(folder, **options)
-    readout = frames.rolling_shutter_readout
-    config = SlamConfig(camera_height=height)
-    run = PipelineOptions(prior=prior, map=False, progress=False, rolling_shutter=readout, slam=config)
-    result = run_pipeline(perturbed(frames, perturbation), run, out / f"{case}-{perturbation.replace(' ', '')}")
+    result = run_case(case, perturbation, out / f"{case}-{perturbation.replace(' ', '')}")
     slam = result.summary.result
+    config = SlamConfig()  # the BA grid and its smallest inverse depth, as the run had them
     camera = slam.intrinsics
     ba_camera = camera.resize(camera.width // config.ba_stride, camera.height // config.ba_stride)
+    folder, options = CASES[case][:2]
     truth = true_parallax(open_dataset(folder, **options), slam.keyframe_indices, ba_camera, config.ba.min_disp)
     return {"ate": result.metrics["trajectory"]["ate_rmse"], "keyframes": len(slam.keyframe_indices),
             "estimated": slam.stats["keyframe_parallax"],
@@ -88,7 +72,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/keyframe_parallax"))
     parser.add_argument("--results", type=Path)
     args = parser.parse_args(argv)
-    torch.set_num_threads(2)
+    for perturbation in args.perturbations:
+        if not PERTURBATIONS.fullmatch(perturbation):
+            parser.error(f"perturbation {perturbation!r}: use reference, 'noise S' or 'jpeg 95'")
     rows = ["| case | perturbation | keyframes | parallax BA px (median pair) | true: median pair | true: widest pair "
             "| ATE m |", "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
     for case in args.cases:
