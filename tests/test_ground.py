@@ -175,6 +175,26 @@ def test_a_depth_prior_that_disagrees_with_the_road_loses_weight():
     assert torch.equal(buffer.priors(torch.tensor([0]))[1], torch.full((1, 24, 80), 0.5))
 
 
+def test_the_baselines_weigh_what_the_road_distrusts_of_a_depth_prior():
+    buffer = KeyframeBuffer(4, 6, capacity=4)
+    pose = torch.tensor([0.0, 0, 0, 0, 0, 0, 1])
+    buffer.append(0, 0.0, 0, None, pose, torch.ones(4, 6))  # no depth prior
+    buffer.append(1, 0.1, 0, None, pose, torch.ones(4, 6))
+    buffer.append(2, 0.2, 0, None, pose, torch.ones(4, 6), torch.ones(4, 6), torch.ones(4, 6))
+    buffer.baselines = [(0, 1, 1.5), (1, 2, 2.0)]
+    buffer.prior_trust = 0.25
+    monocular = buffer.baseline_constraints(1000.0, 0, 1)  # keyframes without a prior: the full weight
+    assert monocular.weight == 1000.0 and monocular.ii.tolist() == [0] and monocular.length.tolist() == [1.5]
+    with_prior = buffer.baseline_constraints(1000.0, 1, 2)
+    assert with_prior.weight == pytest.approx(750.0)
+    assert (with_prior.ii.tolist(), with_prior.jj.tolist(), with_prior.length.tolist()) == ([0], [1], [2.0])
+    buffer.prior_trust = 1.0  # a prior the road found unbiased already holds the scale
+    assert buffer.baseline_constraints(1000.0, 1, 2) is None
+    assert buffer.baseline_constraints(1000.0, 0, 1).weight == 1000.0
+    buffer.baselines = []
+    assert buffer.baseline_constraints(1000.0, 0, 1) is None
+
+
 def test_a_prior_with_a_scale_bias_yields_to_the_road():
     poses = drive(40)
     frame_list = frames(Street(seed=3), poses)

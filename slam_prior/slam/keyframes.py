@@ -102,11 +102,19 @@ class KeyframeBuffer:
 
         return vertical_constraints(self.poses[: last + 1], self.up[: last + 1], first, self.vertical_prior)
 
-    def baseline_constraints(self, weight: float):
-        """The metric baseline lengths as `slam.baseline.Baselines` (buffer indices)."""
+    def baseline_constraints(self, weight: float, first: int, last: int):
+        """The metric baseline lengths of keyframes first..last as `slam.baseline.Baselines` (indices from
+        `first`), or None. A depth prior the road found unbiased measures the same scale as the road's baselines,
+        so where keyframes first..last have a depth prior the baselines weigh only what the road distrusts of it:
+        weight × (1 − prior_trust)."""
         from slam_prior.slam.baseline import Baselines
 
+        if bool((self.prior[first:last + 1] > 0).any()):
+            weight *= 1.0 - self.prior_trust
         pairs = self.baselines
+        if not pairs or weight <= 0:
+            return None
         return Baselines(torch.tensor([a for a, _, _ in pairs], dtype=torch.long),
                          torch.tensor([b for _, b, _ in pairs], dtype=torch.long),
-                         torch.tensor([length for _, _, length in pairs], dtype=torch.float64), weight)
+                         torch.tensor([length for _, _, length in pairs], dtype=torch.float64),
+                         weight).select(first, last)

@@ -37,7 +37,7 @@ def run_window_ba(graph: FactorGraph, lo: int, last: int, ba: BAOptions, iterati
         fixed |= (idx == starts + 1) & (last > starts + 1)
     options = BAOptions(**{**ba.__dict__, "iterations": iterations})
     prior, alpha = b.priors(idx)
-    baselines = b.baseline_constraints(ba.baseline_weight).select(first, last) if b.baselines else None
+    baselines = b.baseline_constraints(ba.baseline_weight, first, last)
     poses, disps, cost = dense_ba(
         b.poses[idx], b.disps[idx], graph.intrinsics, edges.ii - first, edges.jj - first, edges.target,
         edges.weight, fixed, prior=prior, alpha=alpha, options=options, baselines=baselines,
