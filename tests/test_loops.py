@@ -90,6 +90,16 @@ def test_a_drift_too_large_for_the_estimate_s_seed_is_closed_from_the_same_place
     assert error_after < 0.15
 
 
+def test_a_heading_drift_within_the_bound_is_closed_and_one_beyond_it_is_refused(caplog):
+    bound = 2.0 + LoopOptions().drift_deg * 0.65  # degrees: the estimate's path from the start is about 65 m
+    graph = _buffer([0.5, 1.5, 2.5], _drift(0.6, np.radians(bound - 0.4)))
+    assert LoopCloser(graph, LoopOptions(), BAOptions()).check(graph.buffer.count - 1)
+    graph = _buffer([0.5, 1.5, 2.5], _drift(0.6, np.radians(bound + 0.6)))
+    with caplog.at_level("DEBUG", logger="slam_prior.slam.loops"):
+        assert not LoopCloser(graph, LoopOptions(), BAOptions()).check(graph.buffer.count - 1)
+    assert "a correction of" in caplog.text  # refused by the bound, not by the matches
+
+
 def test_a_return_that_only_the_estimate_makes_is_rejected():
     # truly 12 m further down the street, believed back at the start: the views do not agree
     graph = _buffer([12.5, 13.5, 14.5], _drift(0.0, 0.0) @ pose(0.0, -12.0))
