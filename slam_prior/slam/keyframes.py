@@ -89,9 +89,13 @@ class KeyframeBuffer:
         mean = (a1 * log(self.prior[idx], a1) + a2 * log(self.ground[idx], a2)) / torch.where(total > 0, total, one)
         return torch.where(total > 0, torch.exp(mean), torch.zeros_like(mean)), total
 
+    def has_depth_prior(self, first: int, last: int) -> bool:
+        """Whether some pixel of keyframes first..last has a weighted depth prior."""
+        return bool((self.alpha[first:last + 1] > 0).any())
+
     def constrains_scale(self, first: int, last: int) -> bool:
         """Whether a depth or ground prior fixes the metric scale of keyframes first..last."""
-        return bool((self.alpha[first:last + 1] > 0).any() or (self.ground_alpha[first:last + 1] > 0).any())
+        return self.has_depth_prior(first, last) or bool((self.ground_alpha[first:last + 1] > 0).any())
 
     def vertical_constraints(self, first: int, last: int):
         """The measured up directions of keyframes first..last as `slam.verticals.Verticals` (indices from
@@ -109,7 +113,7 @@ class KeyframeBuffer:
         weight × (1 − prior_trust)."""
         from slam_prior.slam.baseline import Baselines
 
-        if bool((self.prior[first:last + 1] > 0).any()):
+        if self.has_depth_prior(first, last):
             weight *= 1.0 - self.prior_trust
         pairs = self.baselines
         if not pairs or weight <= 0:
