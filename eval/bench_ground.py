@@ -87,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--priors", nargs="+", default=list(DRIVE_PRIORS), choices=DRIVE_PRIORS,
                         help="the drives' priors")
     parser.add_argument("--prior-alpha", type=float, help="weight of the depth-prior residual (default: SlamConfig's)")
+    parser.add_argument("--height-only", action="store_true",
+                        help="only the runs with a camera height (those without one do not depend on slam/ground.py)")
     parser.add_argument("--prior-seeds", nargs="+", type=int, default=[0], help="seeds of the noisy-gt prior")
     args = parser.parse_args(argv)
     text = markdown_header("Metric scale from the camera height", script_command("eval/bench_ground.py", argv))
@@ -112,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         frames = open_dataset(folder, **loader)
         known = KITTI_CAMERA_HEIGHT if name.startswith("KITTI") else round(synthetic_camera_height(folder), 3)
         for stride in args.flow_strides:
-            for height in (None, known):
+            for height in (known,) if args.height_only else (None, known):
                 weight = {} if args.prior_alpha is None else {"prior_alpha": args.prior_alpha}
                 config = SlamConfig(camera_height=height, flow_stride=stride, **weight)
                 run = run_pipeline(frames, PipelineOptions(prior=prior, slam=config, map=False, progress=False,

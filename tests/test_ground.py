@@ -17,10 +17,13 @@ from slam_prior.priors import ground_truth_prior
 from slam_prior.slam import SlamConfig, SlamSystem
 from slam_prior.slam.ground import (
     GroundOptions,
+    GroundPlane,
     GroundTracker,
     angle_between,
     estimate_ground,
+    height_under_camera,
     plane_in_other_frame,
+    road_profile,
     triangulate_inverse_depth,
 )
 from slam_prior.slam.keyframes import KeyframeBuffer
@@ -329,3 +332,81 @@ def test_the_baseline_residual_jacobian_matches_finite_differences():
             numeric[c] = (plus - minus) / (2 * eps)
         torch.testing.assert_close(J[k], numeric, atol=1e-8, rtol=0)
     assert pairs.select(1, 2).ii.tolist() == [0] and pairs.select(1, 2).jj.tolist() == [1]
+
+
+def _curved_road(under: np.ndarray, height: float, kappa: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points (N, 3) and pixel mask (H, W) of FLOW_CAMERA's lower-image rays on a road whose depth below the camera
+    along `under` is d(s) = height − κ·s²/2 at the distance s ahead (a vertical curve rising ahead for κ > 0), from
+    4 to 12 camera heights ahead."""
+    forward = np.array([0.0, 0.0, 1.0]) - under[2] * under
+    forward /= np.linalg.norm(forward)
+    v, u = np.mgrid[int(FLOW_CAMERA.cy) + 10 : FLOW_CAMERA.height : 2, 0 : FLOW_CAMERA.width : 2]
+    rays = FLOW_CAMERA.unproject(np.stack([u.ravel(), v.ravel()], 1).astype(np.float64), np.ones(u.size))
+    z = height / (rays @ under)  # the ray's length per unit z: fixed point of z·(n·x) = d(z·(f·x))
+    for _ in range(100):
+        z = (height - kappa * (z * (rays @ forward)) ** 2 / 2) / (rays @ under)
+    points = rays * z[:, None]
+    s = points @ forward
+    keep = (s > 4 * height) & (s < 12 * height) & (z > 0)
+    mask = np.zeros((FLOW_CAMERA.height, FLOW_CAMERA.width), bool)
+    mask[v.ravel()[keep], u.ravel()[keep]] = True
+    return points[keep], mask
+
+
+def _plane_through(points: np.ndarray, mask: np.ndarray) -> GroundPlane:
+    """The least-squares plane n·X = h through the points, as the plane's inliers (mask) would give it."""
+    m = np.linalg.lstsq(points, np.ones(len(points)), rcond=None)[0]  # m·X = 1
+    return GroundPlane(m / np.linalg.norm(m), 1.0 / float(np.linalg.norm(m)), mask, 1.0)
+
+
+def test_the_height_under_the_camera_follows_a_vertical_curve():
+    """A road rising into a vertical curve ahead: the plane through what the camera sees of it puts the camera
+    far too high; carried along the curve to the road under the camera (its normal known), the height is right."""
+    under = np.array([0.0, np.cos(np.radians(1.0)), np.sin(np.radians(1.0))])  # the camera pitched 1° down
+    points, mask = _curved_road(under, 1.5, 0.004)  # 3° of slope 13 m ahead
+    plane = _plane_through(points, mask)
+    assert plane.height / 1.5 - 1 > 0.08  # the plane alone
+    profile = road_profile(plane, FLOW_CAMERA)
+    assert height_under_camera(profile, under, max_angle=6.0) == pytest.approx(1.5, rel=0.005)
+    flat_points, flat_mask = _curved_road(under, 1.5, 0.0)
+    flat = road_profile(_plane_through(flat_points, flat_mask), FLOW_CAMERA)
+    assert height_under_camera(flat, flat.normal, 6.0) == flat.height  # the road under the camera is the plane's
+    assert height_under_camera(flat, under, 6.0) == pytest.approx(1.5, rel=1e-6)
+    assert height_under_camera(profile, None, 6.0) == plane.height  # nothing known of the road under the camera
+    steep = np.array([0.0, np.cos(np.radians(12.0)), np.sin(np.radians(12.0))])
+    assert height_under_camera(profile, steep, 6.0) == plane.height  # not one road: the plane's own height
+
+
+def test_the_road_under_a_camera_comes_from_the_planes_that_saw_it():
+    """The first plane's road lies ahead of its camera; a later camera standing on it takes that road's normal,
+    turned into its own frame, as the road under it, and the run's mount normal from such cameras; the first plane,
+    which had no road under its camera, is then carried along the curve with the mount normal."""
+    ba_camera = FLOW_CAMERA.resize(80, 24)
+    under = np.array([0.0, np.cos(np.radians(1.0)), np.sin(np.radians(1.0))])
+    points, mask = _curved_road(under, 1.5, 0.004)
+    plane = _plane_through(points, mask)
+    tracker = GroundTracker(1.5, GroundOptions(), FLOW_CAMERA, ba_camera)
+    identity, origin = np.eye(3), np.zeros(3)
+    assert tracker.accept(0, plane, identity, origin, 0) is not None
+    assert tracker.heights[0] == plane.height and tracker.unseen == {0} and tracker.mount_normal() is None
+    assert tracker.metric_scale(0) == pytest.approx(1.5 / plane.height)
+    tracker.place(0, identity, origin, 0)
+    _, point, world_normal = tracker.roads[0]
+    # the road seen ahead of camera 0, in the metres its plane gives (BA units: the plane 1.5 m below the camera)
+    np.testing.assert_allclose(point, points.mean(0) * 1.5 / plane.height, rtol=0.02)
+    pitched = _rotation(0.0, np.radians(2.0)).T  # R_cw of a camera on that road, pitched by it
+    np.testing.assert_allclose(tracker.road_under(pitched, point, 0), pitched @ world_normal)
+    assert tracker.road_under(pitched, point + [0.0, 0.0, 5.0], 0) is None  # 5 m on: beyond 3 camera heights
+    assert tracker.road_under(pitched, point, 1) is None  # another segment's poses are not comparable
+    assert tracker.accept(1, plane, pitched, point, 0) is not None
+    assert tracker.unseen == {0}
+    np.testing.assert_allclose(tracker.mount_normal(), pitched @ world_normal)
+    changed = tracker.refreshed_heights()
+    expected = height_under_camera(road_profile(plane, FLOW_CAMERA), pitched @ world_normal, 6.0)
+    assert changed == {0: pytest.approx(expected / plane.height)} and tracker.heights[0] == pytest.approx(expected)
+    assert tracker.refreshed_heights() == {}  # nothing new measured
+    off = GroundTracker(1.5, GroundOptions(road_profile=False), FLOW_CAMERA, ba_camera)
+    off.accept(0, plane, identity, origin, 0)
+    off.place(0, identity, origin, 0)
+    off.accept(1, plane, pitched, point, 0)
+    assert off.heights == {0: plane.height, 1: plane.height} and off.mount_normal() is None

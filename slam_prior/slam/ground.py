@@ -54,6 +54,11 @@ class GroundOptions:
     prior_trust_planes: int = 20
     photometric: bool = True  # refine the last plane on the images through its homography (slam/plane_alignment.py)
     max_photometric_change: float = 0.15  # relative height change beyond which the photometric plane is not taken
+    road_profile: bool = True  # hold the camera's height above the road under it, a vertical curve from there to
+    # the road the plane saw ahead (`height_under_camera`), not the plane's own height: on the KITTI 01 head, where
+    # a ramp rises ahead, the planes put the camera 11 % too high with the true poses, 0.6 % so (ground_accuracy.md)
+    under_radius: float = 3.0  # camera heights: earlier planes whose road lies this close to a camera give the
+    # road's normal under it
 
     def __post_init__(self) -> None:
         from slam_prior.errors import SlamPriorError
@@ -220,6 +225,60 @@ def plane_in_other_frame(plane: GroundPlane, R: np.ndarray, t: np.ndarray) -> Gr
     return GroundPlane(normal, float(plane.height + normal @ t), plane.inliers, plane.share)
 
 
+@dataclass
+class RoadProfile:
+    """What an accepted plane keeps: its normal and height (BA units at the fit), and where along the road its
+    inliers lie, for `height_under_camera`; s: the inliers' distance ahead along the plane, in plane heights."""
+
+    normal: np.ndarray  # (3,) camera frame
+    height: float
+    s_mean: float  # E[s]
+    s_square: float  # E[s²]
+    s_cov: float  # E[(s − E[s])·(s² − E[s²])]
+    centre: np.ndarray  # (3,) mean inlier point in the camera frame, in plane heights
+
+
+def forward_along(normal: np.ndarray) -> np.ndarray:
+    """The camera's forward axis projected onto a plane with this normal, unit."""
+    forward = np.array([0.0, 0.0, 1.0]) - normal[2] * normal
+    return forward / np.linalg.norm(forward)
+
+
+def road_profile(plane: GroundPlane, camera: Pinhole) -> RoadProfile:
+    """The profile of a plane from its inlier pixels (`camera`: the resolution of `plane.inliers`)."""
+    v, u = np.nonzero(plane.inliers)
+    rays = camera.unproject(np.stack([u, v], 1).astype(np.float64), np.ones(len(u)))
+    points = rays / (rays @ plane.normal)[:, None]  # on the plane, in plane heights
+    s = points @ forward_along(plane.normal)
+    s_square = float(np.mean(s * s))
+    return RoadProfile(plane.normal, plane.height, float(np.mean(s)), s_square,
+                       float(np.mean((s - s.mean()) * (s * s - s_square))), points.mean(0))
+
+
+def height_under_camera(profile: RoadProfile, under: np.ndarray | None, max_angle: float) -> float:
+    """The camera's height (the profile's units) above the road under it, whose normal in the camera frame is
+    `under`, when the road between there and the inliers ahead is a vertical curve (a parabola d(s) = H − κs²/2
+    of the depth d below the camera along `under`, at the distance s ahead; roads are built so): the plane's
+    least-squares line d = A + B·s through the inliers has slope B = −κ·cov(s, s²)/(2·var s), and so
+    H = A + κ/2·(E[s²] − E[s]·cov(s, s²)/var s). The plane's height where `under` is None, the inliers do not
+    spread along the road, or the normals are more than `max_angle` degrees apart (not one road)."""
+    h = profile.height
+    if under is None or angle_between(profile.normal, under) > max_angle:
+        return h
+    variance = profile.s_square - profile.s_mean ** 2
+    if not variance > 1e-6 or not abs(profile.s_cov) > 1e-9:
+        return h
+    n = profile.normal
+    along = float(n @ under)
+    A = h / along  # in the profile's units
+    B = -float(n @ forward_along(under)) / along
+    kappa = -2.0 * B * variance / profile.s_cov / h  # 1 / the profile's units
+    return A + kappa / 2.0 * h * h * (profile.s_square - profile.s_mean * profile.s_cov / variance)
+
+
+ROADS_KEPT = 30  # recent planes searched for the road under a camera (it was seen 6-12 camera heights ahead)
+
+
 class GroundTracker:
     """Per keyframe pair (a, a + 1) of a segment: the road plane of keyframe a from the working-resolution flow
     and the BA's relative pose, as an inverse-depth prior on a's ground pixels at the known camera height.
@@ -250,7 +309,11 @@ class GroundTracker:
             self.coarse_camera = ba_camera.resize(ba_camera.width * factor, ba_camera.height * factor)
         self.features: dict[int, object] = {}  # keyframe -> working-resolution features, the last lag + 2 kept
         self.world_normals: list[np.ndarray] = []  # accepted ground normals in the world frame, latest last
-        self.planes: dict[int, GroundPlane] = {}  # keyframe -> accepted plane
+        self.profiles: dict[int, RoadProfile] = {}  # keyframe -> its accepted plane's profile
+        self.heights: dict[int, float] = {}  # keyframe -> its camera's height above the road under it (BA units)
+        self.unseen: set[int] = set()  # keyframes whose road under the camera no earlier plane saw
+        self.roads: list[tuple[int, np.ndarray, np.ndarray]] = []  # (segment, world point, world normal) per plane
+        self.mount_samples: list[np.ndarray] = []  # the road's normal under a camera, in its frame
         self.scaled_segments: set[int] = set()
         self.prior_errors: list[float] = []  # per road plane: log of the road's over the depth prior's inverse depth
 
@@ -331,18 +394,74 @@ class GroundTracker:
             return plane
         return GroundPlane(normal, height, plane.inliers, plane.share)
 
-    def accept(self, a: int, plane: GroundPlane, R_cw: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """Keyframe a's ground prior (inverse depth 1/m, weight) at the BA resolution, the plane recorded; None
-        (nothing recorded) when no BA pixel is mostly road."""
+    def road_under(self, R_cw: np.ndarray, centre: np.ndarray, segment: int) -> np.ndarray | None:
+        """The road's normal under a camera (rotation R_cw, centre in the world, BA units) in its frame: the mean
+        world normal of the recent planes of its segment whose inliers' mean point lies within `under_radius`
+        camera heights of it; None where none does."""
+        o = self.options
+        recent = [(point, normal) for seg, point, normal in self.roads[-ROADS_KEPT:] if seg == segment]
+        if not o.road_profile or not recent:
+            return None
+        points = np.array([point for point, _ in recent])
+        normals = np.array([normal for _, normal in recent])
+        close = np.linalg.norm(points - centre, axis=1) < o.under_radius * self.camera_height
+        if not close.any():
+            return None
+        mean = normals[close].mean(0)
+        return R_cw @ (mean / np.linalg.norm(mean))
+
+    def mount_normal(self) -> np.ndarray | None:
+        """The road's normal under the camera in its frame as the run measured it so far (the median of
+        `road_under`'s): a constant of a camera rigidly mounted on a vehicle on its wheels; None before any."""
+        if not self.mount_samples:
+            return None
+        median = np.median(self.mount_samples, axis=0)
+        return median / np.linalg.norm(median)
+
+    def metric_scale(self, a: int) -> float:
+        """Metres per BA unit that keyframe a's plane gives: the camera height over its height above the road."""
+        return self.camera_height / self.heights[a]
+
+    def accept(self, a: int, plane: GroundPlane, R_cw: np.ndarray, centre: np.ndarray, segment: int
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Keyframe a's ground prior (inverse depth 1/m, weight) at the BA resolution, its profile and camera
+        height recorded (camera rotation R_cw, centre in the world and segment: the BA's now); None (nothing
+        recorded) when no BA pixel is mostly road."""
         import cv2
 
         step = self.options.sample_step
         density = cv2.resize(plane.inliers.astype(np.float32), self.ba_camera.size, interpolation=cv2.INTER_AREA)
         ground = density * step * step >= 0.5  # half of a block's sampled pixels are inliers
-        rho = ground_inverse_depth(plane, self.camera_height, self.ba_camera, ground)
+        profile = road_profile(plane, self.camera)
+        under = self.road_under(R_cw, centre, segment)
+        height = height_under_camera(profile, self.mount_normal() if under is None else under, self.options.max_change)
+        rho = ground_inverse_depth(plane, self.camera_height * (plane.height / height), self.ba_camera, ground)
         if not (rho > 0).any():
             return None
-        self.planes[a] = plane
+        if under is not None:
+            self.mount_samples.append(under)
+        self.profiles[a], self.heights[a] = profile, height
+        if under is None:
+            self.unseen.add(a)
         self.world_normals.append(R_cw.T @ plane.normal)
         alpha = np.where(rho > 0, self.options.alpha, 0.0)
         return rho, alpha
+
+    def place(self, a: int, R_cw: np.ndarray, centre: np.ndarray, segment: int) -> None:
+        """Record where keyframe a's road lies in the world, under the BA's pose of a once its plane has been
+        applied (the first plane of a segment rescales it), for the cameras that later drive over it."""
+        profile = self.profiles[a]
+        point = profile.centre * profile.height * self.camera_height / self.heights[a]  # metres, camera a
+        self.roads.append((segment, R_cw.T @ point + centre, R_cw.T @ profile.normal))
+
+    def refreshed_heights(self) -> dict[int, float]:
+        """For the keyframes whose road no earlier plane saw (the first of a run), the camera's height above the
+        road under it from the mount normal measured since: {keyframe: new height / the height its prior has}."""
+        mount = self.mount_normal()
+        changed = {}
+        for a in self.unseen:
+            height = height_under_camera(self.profiles[a], mount, self.options.max_change)
+            if height != self.heights[a]:
+                changed[a] = height / self.heights[a]
+                self.heights[a] = height
+        return changed

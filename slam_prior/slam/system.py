@@ -394,20 +394,23 @@ class SlamSystem:
         plane, seconds = job.result()
         self.stats["ground_worker_seconds"] += seconds  # the fit itself; ground_seconds: what the tracking waited
         g, b = self.ground, self.buffer
-        prior = None if plane is None else g.accept(a, plane, R_cw)
+        _, centre, segment = self._camera_place(a)
+        prior = None if plane is None else g.accept(a, plane, R_cw, centre, segment)
         if prior is None:
             self.stats["ground_rejected"] += 1
         else:
             if self.config.ground.baselines:
-                b.baselines.append((a, c, float(np.linalg.norm(t)) * self.config.camera_height / plane.height))
+                b.baselines.append((a, c, float(np.linalg.norm(t)) * g.metric_scale(a)))
             start, newest = b.segment_start(a), b.count - 1
             while b.segment[newest] != b.segment[a]:  # the newest keyframe may have started a new segment
                 newest -= 1
             if b.segment[a] not in g.scaled_segments and not b.constrains_scale(start, newest):
-                scale = self.config.camera_height / plane.height
+                scale = g.metric_scale(a)
                 self._rescale_segment(start, newest, scale)
                 logger.debug("keyframe %d: first road plane, segment %d rescaled by %.3f", a, b.segment[a], scale)
             g.scaled_segments.add(b.segment[a])
+            g.place(a, *self._camera_place(a))
+            self._refresh_unseen_heights()
             ground, alpha = (torch.from_numpy(v) for v in prior)
             g.record_prior_error(prior[0], b.prior[a].numpy())
             b.prior_trust = g.prior_trust()
@@ -415,6 +418,23 @@ class SlamSystem:
             self._new_road.append((b.frame_index[a], (alpha > 0).numpy()))
             self.stats["ground_planes"] += 1
         self.stats["ground_seconds"] += time.perf_counter() - began
+
+    def _camera_place(self, a: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """Keyframe a's rotation R_cw, centre in the world (BA units) and segment, under the BA's pose now."""
+        M = lie.matrix(self.buffer.poses[a : a + 1])[0].numpy()
+        R_cw = M[:3, :3]
+        return R_cw, -R_cw.T @ M[:3, 3], self.buffer.segment[a]
+
+    def _refresh_unseen_heights(self) -> None:
+        """The planes whose road under the camera no earlier plane saw (the first of a run) take the camera's
+        height from the mount normal measured since (slam/ground.py `refreshed_heights`): their ground priors and
+        baselines follow. After each plane and before the global BA."""
+        b = self.buffer
+        changed = self.ground.refreshed_heights()
+        for a, factor in changed.items():
+            b.ground[a] *= factor  # the camera `factor` × as far from the road: the road's inverse depths × factor
+        if changed:
+            b.baselines = [(a, c, length / changed.get(a, 1.0)) for a, c, length in b.baselines]
 
     def _rescale_segment(self, first: int, last: int, scale: float) -> None:
         """Scale keyframes first..last about the first one: translations relative to it × scale, inverse
@@ -655,6 +675,7 @@ class SlamSystem:
         if self.ground is not None:
             self._take_ground()
             self._ground_worker.shutdown()
+            self._refresh_unseen_heights()
         if self.loop_closer is not None and self.buffer.count:
             began = time.perf_counter()
             self.loop_closer.check(self.buffer.count - 1, last=True)
@@ -711,15 +732,17 @@ class SlamSystem:
 
     def _ground_summary(self) -> dict:
         """Keyframes with an accepted road plane and the camera height the BA ends with (m): per keyframe the
-        median over its ground pixels of n·x / d for the final inverse depths d."""
+        median over its ground pixels of n·x / d for the final inverse depths d (the plane's distance), carried
+        to the road under the camera as its prior was (slam/ground.py `height_under_camera`)."""
         b, g = self.buffer, self.ground
         rays = self.ba_camera.rays()
         heights = {}
-        for a, plane in sorted(g.planes.items()):
+        for a, profile in sorted(g.profiles.items()):
             mask = (b.ground_alpha[a] > 0).numpy()
             disps = b.disps[a].numpy()[mask]
-            along = rays[mask] @ plane.normal
-            heights[b.frame_index[a]] = float(np.median(along / np.maximum(disps, 1e-9)))
+            along = rays[mask] @ profile.normal  # the plane's distance, then the camera's above the road under it
+            heights[b.frame_index[a]] = float(np.median(along / np.maximum(disps, 1e-9))) * g.heights[a] / \
+                profile.height
         values = list(heights.values())
         return {"camera_height": self.config.camera_height, "keyframes_with_ground": len(heights),
                 "share": len(heights) / max(b.count, 1),
