@@ -45,11 +45,13 @@ def true_road_plane(frame, camera) -> tuple[np.ndarray, float]:
 
 def pair_heights(frames, spacing: int, options: GroundOptions, true_height: float, step: int,
                  offset: float, first: int = 0, last: int | None = None, synthetic: bool = True,
-                 ahead: tuple[int, ...] = ()) -> list[list[float]]:
+                 ahead: tuple[int, ...] = (), profile: bool = False) -> list[list[float]]:
     """Per pair (i, i + spacing), i = first, first + step, … up to `last` inclusive (None: the end): the relative
     height error h / h_true − 1 of its plane, then for each N of `ahead` the error of camera i + N's height above
-    that plane (NaN: no plane, or no such frame); the flow seeded by the true road plane of a `synthetic` drive's
-    ground truth, else by a level road at `true_height`."""
+    that plane (NaN: no plane, or no such frame), then with `profile` the error of camera i's height above the
+    road under it as the run takes it (`GroundTracker.accept` under the true poses, slam/ground.py
+    `height_under_camera`); the flow seeded by the true road plane of a `synthetic` drive's ground truth, else by
+    a level road at `true_height`."""
     config = SlamConfig(camera_height=true_height)
     camera = working_camera(frames[0].intrinsics, config)
     ba_camera = camera.resize(camera.width // config.ba_stride, camera.height // config.ba_stride)
@@ -76,8 +78,14 @@ def pair_heights(frames, spacing: int, options: GroundOptions, true_height: floa
                 continue
             centre = (world_to_a @ frames[i + n].gt_pose)[:3, 3]  # camera i + n in camera i
             row.append((plane.height - plane.normal @ centre) / true_height - 1)
+        if profile and plane is not None and tracker.accept(i, plane, world_to_a[:3, :3], a.gt_pose[:3, 3], 0):
+            tracker.place(i, world_to_a[:3, :3], a.gt_pose[:3, 3], 0)
         errors.append(row)
         tracker.features.clear()
+    if profile:
+        tracker.refreshed_heights()  # the first pairs, whose road no earlier pair saw, with the mount normal
+        for i, row in zip(range(first, end, step), errors, strict=True):
+            row.append(tracker.heights[i] / true_height - 1 if i in tracker.heights else np.nan)
     return errors
 
 
@@ -104,14 +112,18 @@ def main(argv: list[str] | None = None) -> int:
                              "(default: all)")
     parser.add_argument("--ahead", nargs="*", type=int, default=[], metavar="N",
                         help="also the height of the camera N frames on above each pair's plane")
+    parser.add_argument("--profile", action="store_true",
+                        help="also each camera's height above the road under it, as the runs take it")
     parser.add_argument("--results", type=Path)
     args = parser.parse_args(argv)
     text = markdown_header("Road planes against the truth (true relative poses)",
                            script_command("eval/ground_accuracy.py", argv))
     later = "".join(f" camera +{n}: median / p10 / p90 |" for n in args.ahead)
+    later += " above the road under it: median / p10 / p90 |" if args.profile else ""
+    columns = len(args.ahead) + args.profile
     text += ("| drive | frames | spacing (frames) | baseline m | seed h / h_true − 1 | photometric | pairs | "
              f"with a plane | median h / h_true − 1 | p10 | p90 |{later}\n"
-             "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |" + " ---: |" * len(args.ahead)
+             "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |" + " ---: |" * columns
              + "\n")
     changed = {}
     for item in args.option:
@@ -133,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
             for offset, photometric in [(o, p) for o in args.offsets for p in (False, True)]:
                 options = GroundOptions(**{**changed, "photometric": photometric})
                 rows = np.array(pair_heights(frames, spacing, options, height, args.step, offset, first, last,
-                                             synthetic, tuple(args.ahead))).reshape(-1, 1 + len(args.ahead))
+                                             synthetic, tuple(args.ahead), args.profile)).reshape(-1, 1 + columns)
                 e = rows[:, 0]
                 ok = e[np.isfinite(e)]
                 stats = percentiles(e) or ["-"] * 3

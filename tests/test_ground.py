@@ -392,8 +392,10 @@ def test_the_road_under_a_camera_comes_from_the_planes_that_saw_it():
     assert tracker.metric_scale(0) == pytest.approx(1.5 / plane.height)
     tracker.place(0, identity, origin, 0)
     _, point, world_normal = tracker.roads[0]
-    # the road seen ahead of camera 0, in the metres its plane gives (BA units: the plane 1.5 m below the camera)
-    np.testing.assert_allclose(point, points.mean(0) * 1.5 / plane.height, rtol=0.02)
+    np.testing.assert_allclose(point, points.mean(0), rtol=0.02)  # the road seen ahead of camera 0, BA units
+    tracker.place(0, identity, origin, 0, scale=2.0)  # as after the first plane rescaled the segment
+    np.testing.assert_allclose(tracker.roads[1][1], 2 * point)
+    del tracker.roads[1]
     pitched = _rotation(0.0, np.radians(2.0)).T  # R_cw of a camera on that road, pitched by it
     np.testing.assert_allclose(tracker.road_under(pitched, point, 0), pitched @ world_normal)
     assert tracker.road_under(pitched, point + [0.0, 0.0, 5.0], 0) is None  # 5 m on: beyond 3 camera heights

@@ -447,11 +447,12 @@ class GroundTracker:
         alpha = np.where(rho > 0, self.options.alpha, 0.0)
         return rho, alpha
 
-    def place(self, a: int, R_cw: np.ndarray, centre: np.ndarray, segment: int) -> None:
-        """Record where keyframe a's road lies in the world, under the BA's pose of a once its plane has been
-        applied (the first plane of a segment rescales it), for the cameras that later drive over it."""
+    def place(self, a: int, R_cw: np.ndarray, centre: np.ndarray, segment: int, scale: float = 1.0) -> None:
+        """Record where keyframe a's road lies in the world, for the cameras that later drive over it: under the
+        BA's pose of a (R_cw, centre: BA units) once its plane has been applied, `scale`: the factor it then
+        rescaled its segment by (the first plane of a monocular segment), 1 if none."""
         profile = self.profiles[a]
-        point = profile.centre * profile.height * self.camera_height / self.heights[a]  # metres, camera a
+        point = profile.centre * profile.height * scale  # camera a, BA units
         self.roads.append((segment, R_cw.T @ point + centre, R_cw.T @ profile.normal))
 
     def refreshed_heights(self) -> dict[int, float]:

@@ -404,12 +404,13 @@ class SlamSystem:
             start, newest = b.segment_start(a), b.count - 1
             while b.segment[newest] != b.segment[a]:  # the newest keyframe may have started a new segment
                 newest -= 1
+            scale = 1.0
             if b.segment[a] not in g.scaled_segments and not b.constrains_scale(start, newest):
                 scale = g.metric_scale(a)
                 self._rescale_segment(start, newest, scale)
                 logger.debug("keyframe %d: first road plane, segment %d rescaled by %.3f", a, b.segment[a], scale)
             g.scaled_segments.add(b.segment[a])
-            g.place(a, *self._camera_place(a))
+            g.place(a, *self._camera_place(a), scale)
             self._refresh_unseen_heights()
             ground, alpha = (torch.from_numpy(v) for v in prior)
             g.record_prior_error(prior[0], b.prior[a].numpy())
