@@ -39,12 +39,42 @@ def _bilinear_wrap(tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 class Street:
-    """Ground at y = +1.5 m (camera y points down) and walls at x = ±6 m, in the world frame."""
+    """Ground at y = +1.5 m (camera y points down) and walls at x = ±6 m, in the world frame; with `rise`
+    (z0, κ) the ground rises from z = z0 on into a vertical curve, y = 1.5 − κ·(z − z0)²/2."""
 
-    def __init__(self, seed: int = 0, texels_per_metre: float = 12.0, flat: bool = False):
+    def __init__(self, seed: int = 0, texels_per_metre: float = 12.0, flat: bool = False,
+                 rise: tuple[float, float] | None = None):
         self.textures = [_texture(seed + k) for k in range(3)]
         self.scale = texels_per_metre
         self.flat = flat
+        self.rise = rise
+
+    def ground_y(self, z: np.ndarray) -> np.ndarray:
+        """The ground's y (m, down) at z."""
+        if self.rise is None:
+            return np.full_like(z, 1.5, dtype=np.float64)
+        z0, kappa = self.rise
+        return 1.5 - kappa * np.maximum(z - z0, 0.0) ** 2 / 2
+
+    def _ground_hit(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Ray parameter t > 0 where the rays o + t·d meet the ground (inf: nowhere)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (1.5 - o[1]) / d[:, 1]
+        flat_part = np.isfinite(t) & (t > 0)
+        if self.rise is None:
+            return np.where(flat_part, t, np.inf)
+        z0, kappa = self.rise
+        flat_part &= o[2] + np.nan_to_num(t) * d[:, 2] <= z0
+        # o_y + t·d_y = 1.5 − κ/2·(o_z + t·d_z − z0)²: a·t² + b·t + c = 0
+        a = kappa / 2 * d[:, 2] ** 2
+        b = d[:, 1] + kappa * d[:, 2] * (o[2] - z0)
+        c = o[1] - 1.5 + kappa / 2 * (o[2] - z0) ** 2
+        root = np.sqrt(np.maximum(b * b - 4 * a * c, 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            roots = np.stack([(-b - root) / (2 * a), (-b + root) / (2 * a)])
+        curved = (b * b - 4 * a * c >= 0) & (roots > 0) & (o[2] + roots * d[:, 2] > z0)
+        curved_t = np.where(curved, roots, np.inf).min(0)
+        return np.where(flat_part, t, curved_t)
 
     def render(self, T_wc: np.ndarray, camera: Pinhole = CAMERA,
                car: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -61,7 +91,7 @@ class Street:
             planes.append((2, car[1], (0, 1), 1))
         for axis, offset, uv_axes, tex in planes:
             with np.errstate(divide="ignore", invalid="ignore"):
-                t = (offset - o[axis]) / d[:, axis]
+                t = self._ground_hit(o, d) if axis == 1 else (offset - o[axis]) / d[:, axis]
             hit = (t > 0) & (t < best) & np.isfinite(t)
             if axis == 2:  # the car: only its rectangle
                 p = o + np.nan_to_num(t)[:, None] * d
@@ -99,6 +129,23 @@ def drive(n: int, speed: float = 8.0, fps: float = 10.0, sway: float = 0.6) -> n
     x = sway * np.sin(0.5 * t)
     yaw = 0.5 * sway * 0.5 * np.cos(0.5 * t) / speed * 4
     return np.stack([pose(xi, speed * ti, yi) for xi, ti, yi in zip(x, t, yaw, strict=True)])
+
+
+def drive_over(street: Street, n: int, speed: float = 8.0, fps: float = 10.0) -> np.ndarray:
+    """(n, 4, 4) T_wc of a camera 1.5 m above the street's ground along its normal, pitched with its slope, driving
+    up the street at `speed` m/s (a car on its wheels)."""
+    z = speed * np.arange(n) / fps
+    if street.rise is None:
+        slope = np.zeros(n)
+    else:
+        slope = street.rise[1] * np.maximum(z - street.rise[0], 0.0)  # rise per metre
+    pitch = np.arctan(slope)
+    out = []
+    for zi, p in zip(z, pitch, strict=True):
+        T = pose(0.0, zi, pitch=p)
+        T[:3, 3] = [0.0, street.ground_y(np.array([zi]))[0], zi] + 1.5 * np.array([0.0, -np.cos(p), -np.sin(p)])
+        out.append(T)
+    return np.stack(out)
 
 
 def frames(street: Street, poses: np.ndarray, fps: float = 10.0, camera: Pinhole = CAMERA) -> list[Frame]:

@@ -282,6 +282,28 @@ def test_the_camera_height_makes_a_monocular_run_metric():
     assert again == scale and stats_again["ground"]["heights"] == ground["heights"]
 
 
+def test_on_a_road_rising_ahead_the_monocular_scale_comes_from_the_road_under_the_camera():
+    """The street rises from 6 m on into a vertical curve (4 % more slope every 10 m), the car on it: the planes
+    fitted ahead put the camera too high above the road; carried along the curve to the road under the camera,
+    they give the metric scale."""
+    from slam_scene import drive_over
+
+    street = Street(seed=3, rise=(6.0, 0.004))
+    poses = drive_over(street, 28)
+    frame_list = frames(street, poses)
+
+    def scale(ground):
+        system = SlamSystem(SlamConfig(camera_height=1.5, ground=ground))
+        for frame in frame_list:
+            system.track(frame)
+        estimate = system.terminate().trajectory.relative_to_first()
+        return align(Trajectory(estimate.timestamps, poses).relative_to_first(), estimate, "sim3")[1].scale
+
+    # measured 1.014 and 1.139 (AMD EPYC Zen 5, AVX-512)
+    assert scale(GroundOptions()) == pytest.approx(1.0, abs=0.04)
+    assert scale(GroundOptions(road_profile=False)) > 1.08  # the planes' own heights: the trajectory too short
+
+
 def test_keyframes_of_a_metric_monocular_run_lie_within_the_road_baseline():
     """Once the road has set the scale, a frame farther than `keyframe_baseline` camera heights from the last
     keyframe becomes one: at 0.8 m a frame and 0.6 m allowed, every frame (the flow rule alone waits for 2-3)."""
@@ -335,15 +357,15 @@ def test_the_baseline_residual_jacobian_matches_finite_differences():
 
 
 def _curved_road(under: np.ndarray, height: float, kappa: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points (N, 3) and pixel mask (H, W) of FLOW_CAMERA's lower-image rays on a road whose depth below the camera
-    along `under` is d(s) = height − κ·s²/2 at the distance s ahead (a vertical curve rising ahead for κ > 0), from
-    4 to 12 camera heights ahead."""
+    """Points (N, 3) and pixel mask (H, W) of FLOW_CAMERA's lower-image rays on a road whose depth below the
+    camera along `under` is d(s) = height − κ·s²/2 at the distance s ahead (a vertical curve rising ahead for
+    κ > 0), from 4 to 12 camera heights ahead."""
     forward = np.array([0.0, 0.0, 1.0]) - under[2] * under
     forward /= np.linalg.norm(forward)
     v, u = np.mgrid[int(FLOW_CAMERA.cy) + 10 : FLOW_CAMERA.height : 2, 0 : FLOW_CAMERA.width : 2]
     rays = FLOW_CAMERA.unproject(np.stack([u.ravel(), v.ravel()], 1).astype(np.float64), np.ones(u.size))
     z = height / (rays @ under)  # the ray's length per unit z: fixed point of z·(n·x) = d(z·(f·x))
-    for _ in range(100):
+    for _ in range(300):
         z = (height - kappa * (z * (rays @ forward)) ** 2 / 2) / (rays @ under)
     points = rays * z[:, None]
     s = points @ forward
@@ -411,4 +433,4 @@ def test_the_road_under_a_camera_comes_from_the_planes_that_saw_it():
     off.accept(0, plane, identity, origin, 0)
     off.place(0, identity, origin, 0)
     off.accept(1, plane, pitched, point, 0)
-    assert off.heights == {0: plane.height, 1: plane.height} and off.mount_normal() is None
+    assert off.heights == {0: plane.height, 1: plane.height} and off.mount_normal() is None and not off.unseen

@@ -11,11 +11,19 @@ least-squares refinement on the inliers, gives m = n / h; a plane passes when it
 ground normal in the world, when enough of the pixels agree and they spread across the image (a parked car,
 a kerb or a wall is not the road). Frames: OpenCV camera (x right, y down, z forward); pixels at the flow
 resolution.
+
+The road a plane is fitted to lies 4-12 camera heights ahead, and where the slope changes there (a ramp rising
+ahead) the plane carried back under the camera misses the road the car stands on. The height held is the
+camera's above the road under it (`height_under_camera`): a vertical curve from there to the inliers, given
+the road's normal under the camera, which the earlier planes whose road the camera now stands on measured
+(`GroundTracker.road_under`), or for the first planes of a run the mount normal (their median in the camera:
+a constant of a camera on a vehicle on its wheels).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +64,8 @@ class GroundOptions:
     max_photometric_change: float = 0.15  # relative height change beyond which the photometric plane is not taken
     road_profile: bool = True  # hold the camera's height above the road under it, a vertical curve from there to
     # the road the plane saw ahead (`height_under_camera`), not the plane's own height: on the KITTI 01 head, where
-    # a ramp rises ahead, the planes put the camera 11 % too high with the true poses, 0.6 % so (ground_accuracy.md)
+    # a ramp rises ahead, the planes put the camera 4 % too high with the true poses (11 % over its first 17 frames),
+    # the road under the camera 0.9 % (ground_accuracy.md)
     under_radius: float = 3.0  # camera heights: earlier planes whose road lies this close to a camera give the
     # road's normal under it
 
@@ -258,10 +267,14 @@ def road_profile(plane: GroundPlane, camera: Pinhole) -> RoadProfile:
 def height_under_camera(profile: RoadProfile, under: np.ndarray | None, max_angle: float) -> float:
     """The camera's height (the profile's units) above the road under it, whose normal in the camera frame is
     `under`, when the road between there and the inliers ahead is a vertical curve (a parabola d(s) = H − κs²/2
-    of the depth d below the camera along `under`, at the distance s ahead; roads are built so): the plane's
-    least-squares line d = A + B·s through the inliers has slope B = −κ·cov(s, s²)/(2·var s), and so
-    H = A + κ/2·(E[s²] − E[s]·cov(s, s²)/var s). The plane's height where `under` is None, the inliers do not
-    spread along the road, or the normals are more than `max_angle` degrees apart (not one road)."""
+    of the depth d below the camera along `under`, at the distance s ahead; a road's vertical curves are
+    parabolas, though one may start ahead of the camera or end before the inliers): the least-squares line
+    d = A + B·s through the inliers has slope B = −κ·cov(s, s²)/(2·var s), and so
+    H = A + κ/2·(E[s²] − E[s]·cov(s, s²)/var s). The moments weigh the inlier pixels alike, where the plane fit
+    weighs the near ones more: on a curve the height comes out about a tenth of the correction past the truth.
+    The plane's height where `under` is None, the inliers do not spread along the road, or the normals are more
+    than `max_angle` degrees apart (not one road; the runs pass `GroundOptions.max_change`, the bound between a
+    plane and the running ground normal)."""
     h = profile.height
     if under is None or angle_between(profile.normal, under) > max_angle:
         return h
@@ -276,7 +289,7 @@ def height_under_camera(profile: RoadProfile, under: np.ndarray | None, max_angl
     return A + kappa / 2.0 * h * h * (profile.s_square - profile.s_mean * profile.s_cov / variance)
 
 
-ROADS_KEPT = 30  # recent planes searched for the road under a camera (it was seen 6-12 camera heights ahead)
+ROADS_KEPT = 30  # recent planes searched for the road under a camera (it was seen 4-12 camera heights ahead)
 
 
 class GroundTracker:
@@ -312,7 +325,8 @@ class GroundTracker:
         self.profiles: dict[int, RoadProfile] = {}  # keyframe -> its accepted plane's profile
         self.heights: dict[int, float] = {}  # keyframe -> its camera's height above the road under it (BA units)
         self.unseen: set[int] = set()  # keyframes whose road under the camera no earlier plane saw
-        self.roads: list[tuple[int, np.ndarray, np.ndarray]] = []  # (segment, world point, world normal) per plane
+        # (segment, world point, world normal) of the recent planes: where their inliers lie, BA units
+        self.roads: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=ROADS_KEPT)
         self.mount_samples: list[np.ndarray] = []  # the road's normal under a camera, in its frame
         self.scaled_segments: set[int] = set()
         self.prior_errors: list[float] = []  # per road plane: log of the road's over the depth prior's inverse depth
@@ -397,9 +411,10 @@ class GroundTracker:
     def road_under(self, R_cw: np.ndarray, centre: np.ndarray, segment: int) -> np.ndarray | None:
         """The road's normal under a camera (rotation R_cw, centre in the world, BA units) in its frame: the mean
         world normal of the recent planes of its segment whose inliers' mean point lies within `under_radius`
-        camera heights of it; None where none does."""
+        camera heights of it (BA units taken for metres: the segment is metric once its first plane applied);
+        None where none does."""
         o = self.options
-        recent = [(point, normal) for seg, point, normal in self.roads[-ROADS_KEPT:] if seg == segment]
+        recent = [(point, normal) for seg, point, normal in self.roads if seg == segment]
         if not o.road_profile or not recent:
             return None
         points = np.array([point for point, _ in recent])
@@ -411,8 +426,9 @@ class GroundTracker:
         return R_cw @ (mean / np.linalg.norm(mean))
 
     def mount_normal(self) -> np.ndarray | None:
-        """The road's normal under the camera in its frame as the run measured it so far (the median of
-        `road_under`'s): a constant of a camera rigidly mounted on a vehicle on its wheels; None before any."""
+        """The road's normal under the camera in its frame as the run measured it so far (the per-axis median of
+        `road_under`'s, normalised): a constant of a camera rigidly mounted on a vehicle on its wheels; None before
+        any."""
         if not self.mount_samples:
             return None
         median = np.median(self.mount_samples, axis=0)
@@ -441,7 +457,7 @@ class GroundTracker:
         if under is not None:
             self.mount_samples.append(under)
         self.profiles[a], self.heights[a] = profile, height
-        if under is None:
+        if under is None and self.options.road_profile:
             self.unseen.add(a)
         self.world_normals.append(R_cw.T @ plane.normal)
         alpha = np.where(rho > 0, self.options.alpha, 0.0)
@@ -456,8 +472,9 @@ class GroundTracker:
         self.roads.append((segment, R_cw.T @ point + centre, R_cw.T @ profile.normal))
 
     def refreshed_heights(self) -> dict[int, float]:
-        """For the keyframes whose road no earlier plane saw (the first of a run), the camera's height above the
-        road under it from the mount normal measured since: {keyframe: new height / the height its prior has}."""
+        """For the keyframes whose road no earlier plane saw (the first of a run, of a segment), the camera's
+        height above the road under it from the mount normal measured since: {keyframe: new height / the height
+        its prior has}."""
         mount = self.mount_normal()
         changed = {}
         for a in self.unseen:

@@ -427,13 +427,14 @@ class SlamSystem:
         return R_cw, -R_cw.T @ M[:3, 3], self.buffer.segment[a]
 
     def _refresh_unseen_heights(self) -> None:
-        """The planes whose road under the camera no earlier plane saw (the first of a run) take the camera's
-        height from the mount normal measured since (slam/ground.py `refreshed_heights`): their ground priors and
-        baselines follow. After each plane and before the global BA."""
+        """The planes whose road under the camera no earlier plane saw (the first of a run, of a segment, after a
+        gap) take the camera's height from the mount normal measured since (slam/ground.py `refreshed_heights`):
+        their ground priors and baselines follow. After each accepted plane (the mount normal changes with no
+        other), before that plane's own prior is stored (it was computed with the mount normal of now)."""
         b = self.buffer
         changed = self.ground.refreshed_heights()
         for a, factor in changed.items():
-            b.ground[a] *= factor  # the camera `factor` × as far from the road: the road's inverse depths × factor
+            b.ground[a] *= factor  # the camera `factor` × as high: the road 1 / factor as far in metres
         if changed:
             b.baselines = [(a, c, length / changed.get(a, 1.0)) for a, c, length in b.baselines]
 
@@ -676,7 +677,6 @@ class SlamSystem:
         if self.ground is not None:
             self._take_ground()
             self._ground_worker.shutdown()
-            self._refresh_unseen_heights()
         if self.loop_closer is not None and self.buffer.count:
             began = time.perf_counter()
             self.loop_closer.check(self.buffer.count - 1, last=True)
@@ -742,8 +742,8 @@ class SlamSystem:
             mask = (b.ground_alpha[a] > 0).numpy()
             disps = b.disps[a].numpy()[mask]
             along = rays[mask] @ profile.normal  # the plane's distance, then the camera's above the road under it
-            heights[b.frame_index[a]] = float(np.median(along / np.maximum(disps, 1e-9))) * g.heights[a] / \
-                profile.height
+            to_camera = g.heights[a] / profile.height
+            heights[b.frame_index[a]] = float(np.median(along / np.maximum(disps, 1e-9))) * to_camera
         values = list(heights.values())
         return {"camera_height": self.config.camera_height, "keyframes_with_ground": len(heights),
                 "share": len(heights) / max(b.count, 1),
