@@ -414,8 +414,8 @@ class GroundTracker:
         camera heights of it (BA units taken for metres: the segment is metric once its first plane applied);
         None where none does."""
         o = self.options
-        recent = [(point, normal) for seg, point, normal in self.roads if seg == segment]
-        if not o.road_profile or not recent:
+        recent = [(point, normal) for seg, point, normal in self.roads if seg == segment] if o.road_profile else []
+        if not recent:
             return None
         points = np.array([point for point, _ in recent])
         normals = np.array([normal for _, normal in recent])

@@ -394,8 +394,10 @@ class SlamSystem:
         plane, seconds = job.result()
         self.stats["ground_worker_seconds"] += seconds  # the fit itself; ground_seconds: what the tracking waited
         g, b = self.ground, self.buffer
-        _, centre, segment = self._camera_place(a)
-        prior = None if plane is None else g.accept(a, plane, R_cw, centre, segment)
+        prior = None
+        if plane is not None:
+            _, centre, segment = self._camera_place(a)
+            prior = g.accept(a, plane, R_cw, centre, segment)
         if prior is None:
             self.stats["ground_rejected"] += 1
         else:
@@ -422,9 +424,8 @@ class SlamSystem:
 
     def _camera_place(self, a: int) -> tuple[np.ndarray, np.ndarray, int]:
         """Keyframe a's rotation R_cw, centre in the world (BA units) and segment, under the BA's pose now."""
-        M = lie.matrix(self.buffer.poses[a : a + 1])[0].numpy()
-        R_cw = M[:3, :3]
-        return R_cw, -R_cw.T @ M[:3, 3], self.buffer.segment[a]
+        M = lie.matrix(self.buffer.poses[a : a + 1])
+        return M[0, :3, :3].numpy(), lie.invert_matrix(M)[0, :3, 3].numpy(), self.buffer.segment[a]
 
     def _refresh_unseen_heights(self) -> None:
         """The planes whose road under the camera no earlier plane saw (the first of a run, of a segment, after a
